@@ -1,0 +1,1 @@
+"""Real-hand driver: wire protocol, safety supervisor, transport and emulator."""

@@ -1,0 +1,1 @@
+"""Simulated plant: MuJoCo hand with compliant Visiflex-style fingertips."""
