@@ -1,0 +1,289 @@
+"""Lie-group utilities on SO(3) and SE(3) (docs/mechanics.md §1).
+
+Ordering is Modern Robotics (MR): a twist is V = (ω, v), a wrench is F = (m, f), both spatial (world frame)
+unless a name says otherwise, so FᵀV is power [W]. Vectors are 1-D numpy arrays (3 or 6), poses are 4×4
+homogeneous transforms.
+
+The seed paper orders twists (v, ω) while keeping wrenches (m, f); :func:`to_paper_order`,
+:func:`from_paper_order` and :func:`matrix_to_paper_order` convert at that interface only.
+
+Every trigonometric coefficient below that cancels near θ = 0 is evaluated by its Taylor series for θ < 1
+(terms to θ²⁰, so the truncation error is far below machine precision) and by its closed form above.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "PAPER_PERMUTATION",
+    "Ad",
+    "ad",
+    "exp_se3",
+    "exp_so3",
+    "from_paper_order",
+    "inv_pose",
+    "left_jacobian_se3",
+    "left_jacobian_se3_inv",
+    "left_jacobian_so3",
+    "left_jacobian_so3_inv",
+    "log_se3",
+    "log_so3",
+    "make_pose",
+    "matrix_to_paper_order",
+    "skew",
+    "to_paper_order",
+    "vee3",
+    "wrench_matrix",
+]
+
+_I3 = np.eye(3)
+_SERIES_BELOW = 1.0
+_N_TERMS = 11
+
+# Series coefficients of f_n(θ) = Σ_k (−1)^k θ^{2k}/(2k+n)!; f_1 = sinθ/θ, f_2 = (1−cosθ)/θ²,
+# f_3 = (θ−sinθ)/θ³, f_4 = (θ²/2+cosθ−1)/θ⁴, f_5 = (sinθ−θ+θ³/6)/θ⁵.
+_F_COEF = {
+    n: np.array([(-1.0) ** k / math.factorial(2 * k + n) for k in range(_N_TERMS)]) for n in (1, 2, 3, 4, 5)
+}
+# (1 − (θ/2)cot(θ/2))/θ² = −Σ_{n≥1} (−1)^n B_{2n} θ^{2n−2}/(2n)!, Bernoulli numbers B_2 … B_20.
+_BERNOULLI = [1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510]
+_BERNOULLI += [43867 / 798, -174611 / 330]
+_JINV_COEF = np.array([-((-1.0) ** n) * b / math.factorial(2 * n) for n, b in enumerate(_BERNOULLI, start=1)])
+
+
+def _series(coef: np.ndarray, t2: float) -> float:
+    """Evaluate Σ_k coef[k] t2^k by Horner's rule."""
+    acc = 0.0
+    for c in coef[::-1]:
+        acc = acc * t2 + c
+    return acc
+
+
+def _f(n: int, theta: float) -> float:
+    """The coefficient f_n(θ) (see the table above), accurate to ~1e-16 relative near θ = 0."""
+    if theta < _SERIES_BELOW:
+        return _series(_F_COEF[n], theta * theta)
+    s, c = math.sin(theta), math.cos(theta)
+    if n == 1:
+        return s / theta
+    if n == 2:
+        return (1.0 - c) / theta**2
+    if n == 3:
+        return (theta - s) / theta**3
+    if n == 4:
+        return (0.5 * theta**2 + c - 1.0) / theta**4
+    return (s - theta + theta**3 / 6.0) / theta**5
+
+
+def _jinv_coef(theta: float) -> float:
+    """e(θ) = 1/θ² − cot(θ/2)/(2θ), the [ω]² coefficient of J_l⁻¹ on SO(3) (singular at θ = 2π)."""
+    if theta < _SERIES_BELOW:
+        return _series(_JINV_COEF, theta * theta)
+    h = 0.5 * theta
+    return 1.0 / theta**2 - math.cos(h) / (2.0 * theta * math.sin(h))
+
+
+def skew(x: np.ndarray) -> np.ndarray:
+    """The 3×3 skew matrix [x] with [x]y = x × y."""
+    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+
+
+def vee3(S: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`skew`: the 3-vector of the skew part of ``S`` (½(S − Sᵀ))^∨."""
+    return 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
+
+
+def make_pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The 4×4 transform with rotation ``R`` and translation ``p`` [m]."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def inv_pose(T: np.ndarray) -> np.ndarray:
+    """T⁻¹ = [[Rᵀ, −Rᵀp], [0, 1]]."""
+    R = T[:3, :3]
+    Ti = np.eye(4)
+    Ti[:3, :3] = R.T
+    Ti[:3, 3] = -R.T @ T[:3, 3]
+    return Ti
+
+
+def Ad(T: np.ndarray) -> np.ndarray:
+    """Adjoint Ad_T = [[R, 0], [[p]R, R]] (6×6): maps twists from {Y} to {X} for T = T_XY.
+
+    Wrenches map the other way, F_Y = Ad_Tᵀ F_X.
+    """
+    R = T[:3, :3]
+    A = np.zeros((6, 6))
+    A[:3, :3] = R
+    A[3:, 3:] = R
+    A[3:, :3] = skew(T[:3, 3]) @ R
+    return A
+
+
+def ad(V: np.ndarray) -> np.ndarray:
+    """Lie bracket matrix ad_V = [[[ω], 0], [[v], [ω]]] of the twist V = (ω, v)."""
+    A = np.zeros((6, 6))
+    w = skew(V[:3])
+    A[:3, :3] = w
+    A[3:, 3:] = w
+    A[3:, :3] = skew(V[3:])
+    return A
+
+
+def wrench_matrix(F: np.ndarray) -> np.ndarray:
+    """W(F) = [[[m], [f]], [[f], 0]] for F = (m, f), so that W(F) V = ad_Vᵀ F (mechanics.md §1, O1).
+
+    A wrench carried along with a body of twist V changes at Ḟ = −ad_VᵀF = −W(F)V.
+    """
+    A = np.zeros((6, 6))
+    f = skew(F[3:])
+    A[:3, :3] = skew(F[:3])
+    A[:3, 3:] = f
+    A[3:, :3] = f
+    return A
+
+
+def exp_so3(w: np.ndarray) -> np.ndarray:
+    """Rodrigues: exp([ω]) = I + (sinθ/θ)[ω] + ((1−cosθ)/θ²)[ω]², θ = ‖ω‖ [rad]."""
+    theta = math.sqrt(float(w @ w))
+    W = skew(w)
+    return _I3 + _f(1, theta) * W + _f(2, theta) * (W @ W)
+
+
+def log_so3(R: np.ndarray) -> np.ndarray:
+    """The rotation vector ω with exp([ω]) = R and ‖ω‖ ≤ π.
+
+    The angle comes from atan2(sinθ, cosθ) (accurate everywhere). For θ < π/2 the axis comes from the skew
+    part of R; above, from the symmetric part R + Rᵀ = 2cosθ I + 2(1−cosθ)aaᵀ, whose largest column is
+    well conditioned even at θ = π, with the sign taken from the skew part.
+    """
+    s_vec = vee3(R)  # = sinθ · a
+    s = math.sqrt(float(s_vec @ s_vec))
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    theta = math.atan2(s, c)
+    if c > 0.0:
+        # θ/sinθ = 1/f_1(θ)
+        return s_vec / _f(1, theta)
+    B = 0.5 * (R + R.T) - c * _I3  # = (1 − cosθ) a aᵀ
+    j = int(np.argmax(np.diag(B)))
+    a = B[:, j] / math.sqrt(B[j, j] * (1.0 - c))
+    a /= math.sqrt(float(a @ a))
+    if a @ s_vec < 0.0:
+        a = -a
+    return theta * a
+
+
+def exp_se3(X: np.ndarray) -> np.ndarray:
+    """exp of the twist X = (ω, v): R = exp([ω]), p = J_l(ω) v."""
+    w, v = X[:3], X[3:]
+    return make_pose(exp_so3(w), left_jacobian_so3(w) @ v)
+
+
+def log_se3(T: np.ndarray) -> np.ndarray:
+    """Exponential coordinates X = (ω, v) of T, ‖ω‖ ≤ π: ω = log R, v = J_l(ω)⁻¹ p."""
+    w = log_so3(T[:3, :3])
+    return np.concatenate([w, left_jacobian_so3_inv(w) @ T[:3, 3]])
+
+
+def left_jacobian_so3(w: np.ndarray) -> np.ndarray:
+    """J_l(ω) = Σ [ω]ᵏ/(k+1)! = I + ((1−cosθ)/θ²)[ω] + ((θ−sinθ)/θ³)[ω]²."""
+    theta = math.sqrt(float(w @ w))
+    W = skew(w)
+    return _I3 + _f(2, theta) * W + _f(3, theta) * (W @ W)
+
+
+def left_jacobian_so3_inv(w: np.ndarray) -> np.ndarray:
+    """J_l(ω)⁻¹ = I − ½[ω] + (1/θ² − cot(θ/2)/(2θ))[ω]² (defined for θ < 2π)."""
+    theta = math.sqrt(float(w @ w))
+    W = skew(w)
+    return _I3 - 0.5 * W + _jinv_coef(theta) * (W @ W)
+
+
+def _q_block(w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Lower-left block Q(ω, v) of J_l(X) on SE(3) in MR ordering, J_l = [[J, 0], [Q, J]].
+
+    Q = Σ_{k≥0} (1/(k+2)!) Σ_{i+j=k} [ω]ⁱ[v][ω]ʲ, which sums to
+    Q = ½[v] + f₃(θ)([ω][v] + [v][ω] + [ω][v][ω]) + f₄(θ)([ω]²[v] + [v][ω]² − 3[ω][v][ω])
+        + ½(f₄(θ) − 3f₅(θ))([ω][v][ω]² + [ω]²[v][ω]),
+    where ½(f₄ − 3f₅) = Σ_k (−1)^k (k+1) θ^{2k}/(2k+5)! = (2θ − 3sinθ + θcosθ)/(2θ⁵).
+    """
+    theta = math.sqrt(float(w @ w))
+    W, Vs = skew(w), skew(v)
+    WV, VW = W @ Vs, Vs @ W
+    WVW = WV @ W
+    WW = W @ W
+    f3, f4, f5 = _f(3, theta), _f(4, theta), _f(5, theta)
+    return (
+        0.5 * Vs
+        + f3 * (WV + VW + WVW)
+        + f4 * (WW @ Vs + VW @ W - 3.0 * WVW)
+        + 0.5 * (f4 - 3.0 * f5) * (WVW @ W + WW @ VW)
+    )
+
+
+def left_jacobian_se3(X: np.ndarray) -> np.ndarray:
+    """J_l(X) = Σ_{k≥0} ad_Xᵏ/(k+1)! = [[J(ω), 0], [Q(ω, v), J(ω)]] (6×6, MR ordering)."""
+    J = left_jacobian_so3(X[:3])
+    out = np.zeros((6, 6))
+    out[:3, :3] = J
+    out[3:, 3:] = J
+    out[3:, :3] = _q_block(X[:3], X[3:])
+    return out
+
+
+def left_jacobian_se3_inv(X: np.ndarray) -> np.ndarray:
+    """J_l(X)⁻¹ = [[J⁻¹, 0], [−J⁻¹QJ⁻¹, J⁻¹]] (6×6, MR ordering)."""
+    Ji = left_jacobian_so3_inv(X[:3])
+    out = np.zeros((6, 6))
+    out[:3, :3] = Ji
+    out[3:, 3:] = Ji
+    out[3:, :3] = -Ji @ _q_block(X[:3], X[3:]) @ Ji
+    return out
+
+
+PAPER_PERMUTATION = np.block([[np.zeros((3, 3)), _I3], [_I3, np.zeros((3, 3))]])
+"""Pv = [[0, I], [I, 0]]: swaps the halves of a twist, MR (ω, v) ↔ the seed paper's (v, ω).
+
+The seed keeps wrenches in (m, f), the MR order, so wrenches need no permutation.
+"""
+PAPER_PERMUTATION.flags.writeable = False
+
+_KINDS = ("twist", "wrench")
+
+
+def _check_kind(kind: str) -> bool:
+    if kind not in _KINDS:
+        raise ValueError(f"kind must be 'twist' or 'wrench', got {kind!r}")
+    return kind == "twist"
+
+
+def to_paper_order(x: np.ndarray, kind: str = "twist") -> np.ndarray:
+    """Convert a 6-vector from MR order to the seed paper's: a twist (ω, v) → (v, ω); a wrench unchanged."""
+    x = np.asarray(x, dtype=float)
+    return np.concatenate([x[3:], x[:3]]) if _check_kind(kind) else x.copy()
+
+
+def from_paper_order(x: np.ndarray, kind: str = "twist") -> np.ndarray:
+    """Inverse of :func:`to_paper_order` (the permutation is an involution)."""
+    return to_paper_order(x, kind)
+
+
+def matrix_to_paper_order(M: np.ndarray, rows: str = "twist", cols: str = "twist") -> np.ndarray:
+    """Re-express a 6×6 map y = M x in the seed paper's ordering.
+
+    ``rows`` says what y is and ``cols`` what x is ("twist" or "wrench"): twist sides are permuted by
+    Pv, wrench sides are left alone. Example: W(F) maps a twist to a wrench, so
+    ``matrix_to_paper_order(W, rows="wrench")`` = W Pv = [[[f], [m]], [0, [f]]], the seed's W′.
+    """
+    M = np.asarray(M, dtype=float)
+    if _check_kind(rows):
+        M = PAPER_PERMUTATION @ M
+    if _check_kind(cols):
+        M = M @ PAPER_PERMUTATION
+    return M
