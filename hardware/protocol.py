@@ -247,16 +247,17 @@ class JointCommand:
     """C→H. Targets for the hand's position servos: ``q_des`` [rad], ``dq_des`` [rad/s]."""
 
     TYPE: ClassVar[MsgType] = MsgType.JOINT_COMMAND
-    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HBB")  # n_joints, mode, pad
+    _HEAD: ClassVar[struct.Struct] = struct.Struct("<HBB")  # n_joints, mode, reason
 
     q_des: np.ndarray
     dq_des: np.ndarray
     mode: WireMode = WireMode.TRACK
+    reason: TerminationReason = TerminationReason.NONE  # why HOLD/STOP (NONE while tracking)
 
     def pack_payload(self) -> bytes:
         n = np.asarray(self.q_des).size
         return (
-            self._HEAD.pack(n, int(self.mode), 0)
+            self._HEAD.pack(n, int(self.mode), int(self.reason))
             + _vec(self.q_des, n, "q_des").tobytes()
             + _vec(self.dq_des, n, "dq_des").tobytes()
         )
@@ -264,13 +265,13 @@ class JointCommand:
     @classmethod
     def parse_payload(cls, p: bytes, stream: int) -> JointCommand:
         n = _joint_count(p, cls._HEAD.size, 2)
-        _, mode, pad = cls._HEAD.unpack_from(p)
-        _zero(pad, "command pad")
+        _, mode, reason = cls._HEAD.unpack_from(p)
         h = cls._HEAD.size
         return cls(
             q_des=_f8(p, h, n, "q_des"),
             dq_des=_f8(p, h + 8 * n, n, "dq_des"),
             mode=_enum(WireMode, mode, "command mode"),
+            reason=_enum(TerminationReason, reason, "command reason"),
         )
 
 
@@ -429,6 +430,8 @@ class HandInfo:
 
     def pack_payload(self) -> bytes:
         n = len(self.joint_names)
+        if any(not j or "\n" in j for j in self.joint_names):
+            raise ValueError("joint names must be non-empty and contain no newline")
         names = "\n".join(self.joint_names).encode()
         return (
             self._HEAD.pack(n, self.n_fingers, int(self.state), int(self.reason), 0, len(names), self.rate_hz)

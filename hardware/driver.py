@@ -1,0 +1,643 @@
+"""The real hand's driver: ``qproll.plant.Plant`` over the wire protocol, behind the safety supervisor.
+
+Lifecycle: ``configure()`` (open the link, HELLO → HAND_INFO, resolve limits) → ``activate()`` (ACTIVATE
+→ ACK, wait for every sensor's first reading) → cyclic ``read()`` / ``write()`` / ``step()`` →
+``deactivate()`` (shutdown trajectory to the safe posture, then DEACTIVATE) → ``close()``. ``reset(seed)``
+runs whatever part of that is needed and asks the hand for its initial grasp.
+
+Threads: a background I/O thread receives datagrams as they arrive (so ``read()`` returns the latest
+readings without waiting), runs the supervisor's watchdog once per command period (a controller that is
+late gets its last command repeated, then a hold, then a stop, all sent from this thread) and sends
+heartbeats. ``write()`` filters and sends at once, from the caller's thread. One lock serialises the
+supervisor, the readings and the socket.
+
+Clocks: readings carry capture times on the hand's clock. The driver estimates the hand clock as
+``local monotonic + offset``, where ``offset`` is the largest (least delayed) ``t_capture − t_receive`` of the
+joint states of the last ~0.5 s, so a hand clock that falls behind is followed within that window. A reading's
+age is ``hand_now − t_capture``: it grows when the hand stops sending (dead) and when it keeps re-sending
+the same data (frozen), both of which make it stale.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hardware import protocol as P
+from hardware.config import HardwareConfig
+from hardware.states import HandState, SupervisorState, TerminationReason, WireMode
+from hardware.supervisor import Intervention, Limits, Supervisor, SupervisorOutput, shutdown_trajectory
+from hardware.transport import UdpEndpoint
+from qproll.errors import QprollError
+from qproll.plant import (
+    Command,
+    JointReading,
+    ObjectPoseReading,
+    Observation,
+    TactileReading,
+)
+
+log = logging.getLogger("hardware.driver")
+
+_OFFSET_BUCKET_S = 0.1  # hand-clock offset: max per bucket of this length [s] ...
+_OFFSET_BUCKETS = 5  # ... over this many buckets
+_RETRY_S = 0.1  # resend period of HELLO / CONTROL / ESTOP until acknowledged
+_SPIN_S = 0.0004  # the last part of a wait is spent in short sleeps instead of one long one (less jitter)
+_QUIET = frozenset({"clamp_position", "limit_velocity", "limit_acceleration", "repeat"})
+
+
+class HardwareError(QprollError):
+    """The hand did not respond as the protocol requires, or refused a request."""
+
+
+class EStopLatched(HardwareError):
+    """The e-stop is latched (on the hand or in the driver); only ``reset_estop()`` clears it."""
+
+
+@dataclass
+class CommandLogRow:
+    """Desired and applied commands side by side. ``desired_*`` is None for substitutes the watchdog
+    sent on its own (repeat, hold, stop)."""
+
+    t_local: float  # driver monotonic clock [s]
+    t_hand: float  # estimated hand clock [s]
+    desired_q: np.ndarray | None
+    desired_dq: np.ndarray | None
+    applied_q: np.ndarray
+    applied_dq: np.ndarray
+    wire_mode: WireMode
+    state: SupervisorState
+    interventions: tuple[str, ...]
+
+
+class HandDriver:
+    """A hand behind the wire protocol, as a ``qproll.plant.Plant``.
+
+    Args:
+        config: a :class:`HardwareConfig` or the dict of the task's ``plant.hardware`` section.
+        clock: monotonic wall clock [s] (injected for tests).
+    """
+
+    def __init__(
+        self, config: HardwareConfig | dict[str, Any], clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self.cfg = config if isinstance(config, HardwareConfig) else HardwareConfig.model_validate(config)
+        self.clock = clock
+        self._lock = threading.RLock()
+        self._cv = threading.Condition(self._lock)
+        self._phase = "unconfigured"  # → configured → active → inactive → closed
+        self.ep: UdpEndpoint | None = None
+        self.info: P.HandInfo | None = None
+        self.sup: Supervisor | None = None
+        self._thread: threading.Thread | None = None
+        self._stop_io = threading.Event()
+        self._hand_session: int | None = None
+        self._acks: dict[tuple[int, int], P.Ack] = {}
+        self.hand_state = HandState.IDLE
+        self.hand_reason = TerminationReason.NONE
+        self.command_log: list[CommandLogRow] = []
+        self.interventions: list[Intervention] = []  # changes only; every one is in command_log
+        self._last_noted: dict[str, tuple[str, float]] = {}
+        self.rtt_s: deque[float] = deque(maxlen=200_000)
+        self._pending_rtt: dict[int, float] = {}
+        self.step_lateness_s: deque[float] = deque(maxlen=200_000)
+        self.deadline_misses = 0
+        self.steps = 0
+        self._next_deadline: float | None = None
+        self._clear_readings()
+
+    # -- lifecycle -------------------------------------------------------------------------------------
+
+    @property
+    def phase(self) -> str:
+        return self._phase
+
+    def configure(self) -> None:
+        """Open the link, greet the hand, read its HAND_INFO and build the supervisor."""
+        if self._phase not in ("unconfigured", "closed"):
+            return
+        key = P.read_key_file(str(self.cfg.key_file)) if self.cfg.key_file is not None else None
+        self.info = None
+        self.ep = UdpEndpoint(
+            self.cfg.bind_host, self.cfg.bind_port, peer=(self.cfg.hand_host, self.cfg.hand_port), key=key
+        )
+        self._stop_io.clear()
+        self._thread = threading.Thread(target=self._io_loop, name="hand-driver-io", daemon=True)
+        self._thread.start()
+        try:
+            deadline = self.clock() + self.cfg.connect_timeout_s
+            with self._cv:
+                while self.info is None:
+                    self._send(P.Control(P.ControlAction.HELLO))
+                    self._cv.wait(_RETRY_S)
+                    if self.clock() > deadline:
+                        raise HardwareError(
+                            f"no HAND_INFO from {self.cfg.hand_host}:{self.cfg.hand_port} "
+                            f"within {self.cfg.connect_timeout_s} s"
+                        )
+                info = self.info
+                limits = Limits.resolve(self.cfg, info.hard_min_rad, info.hard_max_rad)
+                self.sup = Supervisor(limits, self.cfg, info.n_fingers, self.clock)
+                self._clear_readings()
+                if info.state is HandState.ESTOP:
+                    self._note(self.sup.estop("e-stop latched on the hand"))
+            self._phase = "configured"
+        except BaseException:
+            self._shutdown_io()
+            raise
+
+    def activate(self) -> None:
+        """Ask the hand to track, wait for every sensor's first reading, start the watchdog."""
+        if self._phase == "unconfigured":
+            self.configure()
+        if self._phase == "active":
+            return
+        if self._phase not in ("configured", "inactive"):
+            raise HardwareError(f"cannot activate from {self._phase}")
+        sup = self._sup()
+        if sup.estopped:
+            raise EStopLatched(f"cannot activate: {sup.reason_text}; call reset_estop() explicitly first")
+        ack = self._request(P.Control(P.ControlAction.ACTIVATE))
+        if ack.result is not P.AckResult.OK:
+            raise EStopLatched("the hand refused ACTIVATE (its e-stop is latched)")
+        self._wait_first_readings()
+        with self._lock:
+            sup.clear_stop()
+            sup.start(self._joints.q)
+            self._phase = "active"
+            self._next_deadline = None
+
+    def deactivate(self) -> None:
+        """Move to the safe posture along the shutdown trajectory, then ask the hand to go idle."""
+        if self._phase != "active":
+            return
+        sup = self._sup()
+        with self._lock:
+            can_move = sup.state not in (SupervisorState.ESTOP, SupervisorState.STOP)
+            q0 = sup.last_applied
+            L = sup.limits
+            safe = np.asarray(
+                self.cfg.safe_posture_rad
+                if self.cfg.safe_posture_rad is not None
+                else self.info.q_initial_rad,
+                float,
+            )
+            safe = np.clip(safe, L.soft_min, L.soft_max)
+        if can_move:
+            frac = self.cfg.shutdown_speed_fraction
+            traj = shutdown_trajectory(q0, safe, frac * L.v_max, frac * L.a_max, self.cfg.period_s)
+            t_end = self.clock() + self.cfg.shutdown_timeout_s
+            self._next_deadline = None
+            for q in traj:
+                # The shutdown goes through the same clamps and rate limits as any command.
+                self.write(Command(self.time, q, np.zeros_like(q)))
+                self.step(self.cfg.period_s)
+                if self.clock() > t_end or sup.state in (SupervisorState.ESTOP, SupervisorState.STOP):
+                    break
+        with self._lock:
+            self._note(sup.stop(TerminationReason.SHUTDOWN, "deactivated: moved to the safe posture"))
+            self._send_output(sup.filter(Command(self.time, sup.last_applied, np.zeros(len(q0)))), None)
+        try:
+            self._request(P.Control(P.ControlAction.DEACTIVATE))
+        except HardwareError as e:
+            log.warning("hand did not acknowledge DEACTIVATE: %s", e)
+        self._phase = "inactive"
+
+    def close(self) -> None:
+        """Deactivate (safe posture) if active, stop the I/O thread and close the socket."""
+        if self._phase == "closed":
+            return
+        try:
+            if self._phase == "active":
+                self.deactivate()
+        finally:
+            self._shutdown_io()
+            self._phase = "closed"
+
+    def __enter__(self) -> HandDriver:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- Plant interface ---------------------------------------------------------------------------------
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self._info().joint_names
+
+    @property
+    def n_fingers(self) -> int:
+        return self._info().n_fingers
+
+    @property
+    def time(self) -> float:
+        """Estimated hand clock [s]."""
+        with self._lock:
+            return self._hand_now()
+
+    def reset(self, seed: int | None = None) -> Observation:
+        """Bring the hand to its initial grasp (RESET on the hand), activate, return the first reading."""
+        if self._phase in ("unconfigured", "closed"):
+            self.configure()
+        if self._sup().estopped:
+            raise EStopLatched(
+                f"cannot reset: {self._sup().reason_text}; call reset_estop() explicitly first"
+            )
+        if self._phase == "active":
+            self.deactivate()
+        ack = self._request(P.Control(P.ControlAction.RESET, (seed or 0) & 0xFFFFFFFF))
+        if ack.result is not P.AckResult.OK:
+            raise HardwareError("the hand refused RESET")
+        with self._lock:
+            self._hand_session = ack.session
+            self._clear_readings()
+        self._phase = "inactive"
+        self.activate()
+        return self.read()
+
+    def read(self) -> Observation:
+        """The latest readings, each with its capture time, sequence number and stale flag."""
+        with self._lock:
+            sup = self._sup()
+            now = self._hand_now()
+            j = self._joints
+            joints = JointReading(
+                j.t_capture, j.seq, j.q.copy(), j.dq.copy(), now - j.t_capture > self.cfg.stale_limit_joints_s
+            )
+            tactile = [
+                TactileReading(
+                    r.finger,
+                    r.t_capture,
+                    r.seq,
+                    r.in_contact,
+                    r.valid,
+                    r.T_af.copy(),
+                    r.nu_f.copy(),
+                    r.F_con_a.copy(),
+                    now - r.t_capture > sup.tactile_limits_s[i],
+                )
+                for i, r in enumerate(self._tactile)
+            ]
+            o = self._object
+            obj = ObjectPoseReading(
+                o.t_capture, o.seq, o.valid, o.T_wo.copy(), now - o.t_capture > self.cfg.stale_limit_object_s
+            )
+            hold = sup.hold_reason
+            if hold is None and self.hand_state not in (HandState.ACTIVE,) and self._phase == "active":
+                hold = f"hand {self.hand_state.name.lower()}: {self.hand_reason.name.lower()}"
+            return Observation(now, joints, tactile, obj, hold)
+
+    def write(self, command: Command) -> Command:
+        """Filter through the supervisor, send, and return the applied command."""
+        if self._phase != "active":
+            raise HardwareError(f"write() while {self._phase}; call activate() (or reset()) first")
+        with self._lock:
+            out = self._sup().filter(command)
+            self._send_output(out, command)
+            return out.command
+
+    def step(self, duration_s: float) -> None:
+        """Wait until the next tick deadline (``duration_s`` [s] after the previous one) on the wall clock.
+
+        A call that arrives after its deadline counts as a deadline miss; if it is more than a whole period
+        late the schedule restarts from now rather than trying to catch up with a burst.
+        """
+        now = self.clock()
+        if self._next_deadline is None:
+            self._next_deadline = now + duration_s
+        target = self._next_deadline
+        self.steps += 1
+        if now > target:
+            self.deadline_misses += 1
+        else:
+            _sleep_until(target, self.clock)
+        late = self.clock() - target
+        self.step_lateness_s.append(late)
+        self._next_deadline = target + duration_s if late < duration_s else self.clock() + duration_s
+
+    # -- safety --------------------------------------------------------------------------------------------
+
+    def estop(self, why: str = "e-stop requested by the controller") -> None:
+        """Latch the e-stop here and on the hand. Only :meth:`reset_estop` clears it."""
+        with self._lock:
+            self._note(self._sup().estop(why))
+            self._send_output(
+                self._sup().filter(
+                    Command(
+                        self._hand_now(), self._sup().last_applied, np.zeros(len(self._sup().last_applied))
+                    )
+                ),
+                None,
+            )
+        try:
+            self._request(P.EStop(P.EStopAction.TRIGGER))
+        except HardwareError as e:
+            log.error("hand did not acknowledge the e-stop (still latched here): %s", e)
+
+    def reset_estop(self) -> None:
+        """Explicitly clear the e-stop latch on the hand and here. The hand is then IDLE: call activate()."""
+        ack = self._request(P.EStop(P.EStopAction.RESET, TerminationReason.NONE))
+        if ack.result is not P.AckResult.OK:
+            raise HardwareError("the hand refused the e-stop reset")
+        with self._lock:
+            self._note(self._sup().reset_estop())
+            self.hand_state = ack.state
+        if self._phase == "active":
+            self._phase = "inactive"
+
+    @property
+    def termination_reason(self) -> TerminationReason:
+        return self._sup().reason if self.sup else TerminationReason.NONE
+
+    @property
+    def supervisor_state(self) -> SupervisorState:
+        return self._sup().state
+
+    def stats(self) -> dict:
+        """Link counters, timing and the supervisor's state, for the run log and the benchmark."""
+        with self._lock:
+            rtt = np.asarray(self.rtt_s)
+            late = np.asarray(self.step_lateness_s)
+            return {
+                "transport": self.ep.counters.as_dict() if self.ep else {},
+                "supervisor_state": self.sup.state.value if self.sup else None,
+                "termination_reason": self.termination_reason.name,
+                "hand_state": self.hand_state.name,
+                "steps": self.steps,
+                "deadline_misses": self.deadline_misses,
+                "rtt_s": _pct(rtt),
+                "step_lateness_s": _pct(late),
+                "interventions": len(self.interventions),
+            }
+
+    def command_log_arrays(self) -> dict[str, np.ndarray]:
+        """The command log as arrays (NaN where a substitute had no desired command), e.g. for ``np.savez``."""
+        rows = self.command_log
+        n = len(self._info().joint_names)
+        nan = np.full(n, np.nan)
+        return {
+            "t_local": np.array([r.t_local for r in rows]),
+            "t_hand": np.array([r.t_hand for r in rows]),
+            "desired_q": np.array([r.desired_q if r.desired_q is not None else nan for r in rows]).reshape(
+                -1, n
+            ),
+            "desired_dq": np.array([r.desired_dq if r.desired_dq is not None else nan for r in rows]).reshape(
+                -1, n
+            ),
+            "applied_q": np.array([r.applied_q for r in rows]).reshape(-1, n),
+            "applied_dq": np.array([r.applied_dq for r in rows]).reshape(-1, n),
+            "wire_mode": np.array([int(r.wire_mode) for r in rows], dtype=np.int8),
+            "state": np.array([r.state.value for r in rows]),
+            "interventions": np.array(["; ".join(r.interventions) for r in rows]),
+        }
+
+    # -- internals -----------------------------------------------------------------------------------------
+
+    def _info(self) -> P.HandInfo:
+        if self.info is None:
+            raise HardwareError("the driver is not configured (call configure() or reset())")
+        return self.info
+
+    def _sup(self) -> Supervisor:
+        if self.sup is None:
+            raise HardwareError("the driver is not configured (call configure() or reset())")
+        return self.sup
+
+    def _clear_readings(self) -> None:
+        n = len(self.info.joint_names) if self.info else 0
+        nf = self.info.n_fingers if self.info else 0
+        never = -math.inf
+        self._joints = JointReading(never, -1, np.zeros(n), np.zeros(n), True)
+        self._tactile = [
+            TactileReading(
+                i, never, -1, False, False, np.eye(4), np.array([0.0, 0.0, 1.0]), np.zeros(6), True
+            )
+            for i in range(nf)
+        ]
+        self._object = ObjectPoseReading(never, -1, False, np.eye(4), True)
+        self._offset: float | None = None
+        self._offset_buckets: deque[list[float]] = deque(maxlen=_OFFSET_BUCKETS)
+
+    def _offset_sample(self, sample: float, now: float) -> None:
+        # Max over the last _OFFSET_BUCKETS buckets of _OFFSET_BUCKET_S each: the least delayed sample of a
+        # recent window, so a hand clock that jumps back (hand busy) is followed within the window.
+        b = self._offset_buckets
+        if not b or now - b[-1][0] >= _OFFSET_BUCKET_S:
+            b.append([now, sample])
+        elif sample > b[-1][1]:
+            b[-1][1] = sample
+        self._offset = max(v for _, v in b)
+
+    def _hand_now(self) -> float:
+        now = self.clock()
+        if self._offset is None:
+            return now
+        return now + self._offset
+
+    def _send(self, body: P.Message) -> int:
+        assert self.ep is not None
+        return self.ep.send(body, self._hand_now())
+
+    def _send_output(self, out: SupervisorOutput, desired: Command | None) -> None:
+        c = out.command
+        body = P.JointCommand(
+            c.q_des,
+            c.dq_des,
+            out.wire_mode,
+            self._sup().reason if out.wire_mode is not WireMode.TRACK else TerminationReason.NONE,
+        )
+        t_local = self.clock()
+        seq = self._send(body)
+        self._pending_rtt[seq] = t_local
+        if len(self._pending_rtt) > 4096:
+            for k in list(self._pending_rtt)[:2048]:
+                del self._pending_rtt[k]
+        self.command_log.append(
+            CommandLogRow(
+                t_local,
+                self._hand_now(),
+                None if desired is None else np.asarray(desired.q_des, float).copy(),
+                None if desired is None else np.asarray(desired.dq_des, float).copy(),
+                c.q_des,
+                c.dq_des,
+                out.wire_mode,
+                self._sup().state,
+                tuple(c.interventions),
+            )
+        )
+        self._note(out.interventions)
+
+    def _note(self, ivs: list[Intervention]) -> None:
+        # Every intervention is in the command log (with the command it shaped). Here the *changes* are
+        # kept and logged: a repeat of the same (kind, reason) within a second is not logged again.
+        for iv in ivs:
+            last = self._last_noted.get(iv.kind)
+            if last is not None and last[0] == iv.reason and iv.t - last[1] < 1.0:
+                continue
+            self._last_noted[iv.kind] = (iv.reason, iv.t)
+            self.interventions.append(iv)
+            if iv.kind in _QUIET:
+                log.debug("%s", iv)
+            else:
+                log.warning("supervisor %s at t=%.4f: %s", iv.kind, iv.t, iv.reason)
+
+    def _request(self, body: P.Control | P.EStop) -> P.Ack:
+        """Send a CONTROL or ESTOP until its ACK arrives (UDP may lose either)."""
+        deadline = self.clock() + self.cfg.connect_timeout_s
+        with self._cv:
+            while True:
+                seq = self._send(body)
+                key = (int(body.TYPE), seq)
+                t_retry = self.clock() + _RETRY_S
+                while key not in self._acks and self.clock() < t_retry:
+                    self._cv.wait(t_retry - self.clock())
+                if key in self._acks:
+                    return self._acks.pop(key)
+                if self.clock() > deadline:
+                    raise HardwareError(
+                        f"no ACK for {type(body).__name__} {body} within {self.cfg.connect_timeout_s} s"
+                    )
+
+    def _wait_first_readings(self) -> None:
+        deadline = self.clock() + self.cfg.connect_timeout_s
+        with self._cv:
+            while True:
+                missing = []
+                if self._joints.seq < 0:
+                    missing.append("joint state")
+                missing += [f"tactile[{r.finger}]" for r in self._tactile if r.seq < 0]
+                if self._object.seq < 0:
+                    missing.append("object pose")
+                if not missing:
+                    return
+                if self.clock() > deadline:
+                    raise HardwareError(
+                        f"no first reading of {', '.join(missing)} within {self.cfg.connect_timeout_s} s"
+                    )
+                self._cv.wait(0.01)
+
+    def _shutdown_io(self) -> None:
+        self._stop_io.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        if self.ep is not None:
+            self.ep.close()
+
+    def _io_loop(self) -> None:
+        period = self.cfg.period_s
+        next_tick = self.clock() + period
+        t_hb = -math.inf
+        ep = self.ep
+        assert ep is not None
+        while not self._stop_io.is_set():
+            now = self.clock()
+            try:
+                readable = ep.wait_readable(min(next_tick - now, period))
+            except (OSError, ValueError):
+                return  # socket closed under us during shutdown
+            if readable:
+                with self._cv:
+                    got = ep.poll()
+                    for pkt, _ in got:
+                        self._on_packet(pkt)
+                    if got:
+                        self._cv.notify_all()
+            now = self.clock()
+            if now >= next_tick:
+                next_tick += period
+                if now - next_tick > period:
+                    next_tick = now + period
+                with self._lock:
+                    sup = self.sup
+                    if sup is not None and self._phase == "active":
+                        self._note(sup.update_sensor_ages(*self._ages()))
+                        out = sup.tick()
+                        if out is not None:
+                            self._send_output(out, None)
+                    if now - t_hb >= self.cfg.heartbeat_period_s:
+                        t_hb = now
+                        self._send(P.Heartbeat(P.Role.CONTROLLER))
+
+    def _ages(self) -> tuple[float, list[float], float]:
+        now = self._hand_now()
+        return (
+            now - self._joints.t_capture,
+            [now - r.t_capture for r in self._tactile],
+            now - self._object.t_capture,
+        )
+
+    def _on_packet(self, pkt: P.Packet) -> None:
+        h, b = pkt.header, pkt.body
+        if isinstance(b, P.HandInfo):
+            if self.info is None:
+                self.info = b
+                self._hand_session = h.session
+            return
+        if isinstance(b, P.Ack):
+            self._acks[(int(b.acked_type), b.acked_seq)] = b
+            return
+        if h.session != self._hand_session:
+            self.ep.reject("wrong_session")  # readings from before a reset, or from a stale hand process
+            return
+        if isinstance(b, P.JointState):
+            if self.info is not None and b.q.size != len(self.info.joint_names):
+                self.ep.reject("wrong_joint_count")
+                return
+            now = self.clock()
+            self._offset_sample(h.t_capture - now, now)
+            self._joints = JointReading(h.t_capture, h.seq, b.q, b.dq)
+            t_sent = self._pending_rtt.pop(b.last_cmd_seq, None)
+            if t_sent is not None:
+                self.rtt_s.append(now - t_sent)
+            self._hand_status(b.state, b.reason)
+        elif isinstance(b, P.TactileFrame):
+            if b.finger < len(self._tactile):
+                self._tactile[b.finger] = TactileReading(
+                    b.finger, h.t_capture, h.seq, b.in_contact, b.valid, b.T_af, b.nu_f, b.F_con_a
+                )
+        elif isinstance(b, P.ObjectPose):
+            self._object = ObjectPoseReading(h.t_capture, h.seq, b.valid, b.T_wo)
+        elif isinstance(b, P.Heartbeat):
+            self._hand_status(b.state, b.reason)
+
+    def _hand_status(self, state: HandState, reason: TerminationReason) -> None:
+        prev = self.hand_state
+        self.hand_state, self.hand_reason = state, reason
+        sup = self.sup
+        if sup is None:
+            return
+        if state is HandState.ESTOP and not sup.estopped:
+            self._note(sup.estop(f"the hand reports its e-stop latched ({reason.name.lower()})"))
+        elif state is HandState.STOPPED and prev is not HandState.STOPPED and self._phase == "active":
+            self._note(sup.stop(TerminationReason.HAND_STOPPED, f"the hand stopped: {reason.name.lower()}"))
+
+
+def _sleep_until(target: float, clock: Callable[[], float]) -> None:
+    """Sleep to ``target`` on ``clock``: one coarse sleep, then short ones (Linux oversleeps ~50–100 µs)."""
+    while True:
+        rem = target - clock()
+        if rem <= 0.0:
+            return
+        time.sleep(rem - _SPIN_S if rem > 2 * _SPIN_S else rem * 0.5 if rem > 5e-5 else 0.0)
+
+
+def _pct(a: np.ndarray) -> dict[str, float]:
+    if a.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(a.size),
+        "mean": float(a.mean()),
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }

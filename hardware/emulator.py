@@ -1,0 +1,542 @@
+"""Hand emulator: any ``qproll.plant.Plant`` served behind the wire protocol, in real time, with faults.
+
+Run as a separate process (``python -m hardware.emulator TASK.yaml`` or ``--fake-plant``). On its own
+wall-clock schedule it steps the plant by one period per tick (the plant's own position servos do the
+tracking), sends a JOINT_STATE every tick and forwards each *new* tactile frame and object pose (new
+sequence number on the plant side, so the plant's own sensor rates and latencies are kept).
+
+Hand-side behaviour, like a real hand's firmware:
+
+* one controller at a time: the sender of the latest HELLO (from its session only);
+* IDLE until ACTIVATE; in ACTIVE, no joint command for ``command_timeout_s`` ⇒ HOLD (hold the current
+  position), still none after ``stop_after_s`` more ⇒ STOPPED (COMMAND_TIMEOUT) until the next ACTIVATE;
+* a latched e-stop that persists across controller sessions (restarts) and is cleared only by an explicit
+  ESTOP RESET; while latched the hand holds its posture and ignores commands and ACTIVATE.
+
+Fault injection (:class:`FaultConfig`): loss, delay + jitter, duplication, reordering and corruption of
+datagrams in either direction; per-finger tactile dropout; a frozen hand (keeps re-sending its last
+datagrams verbatim and ignores commands); a dead hand (silent, ignores everything).
+
+Stdout protocol (for tests and the CLI): the first line is ``READY <host> <port>``; then one JSON object
+per event (``hold``, ``stop``, ``estop``, ``activate``, ...); on exit a JSON ``summary`` line with counters.
+The emulator stops by itself after ``max_duration_s``, after ``idle_exit_s`` without any datagram, or on
+SIGTERM/SIGINT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import json
+import math
+import os
+import random
+import signal
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from hardware import protocol as P
+from hardware.states import HandState, TerminationReason, WireMode
+from hardware.transport import Address, UdpEndpoint
+from qproll.plant import Command, CommandMode, Plant
+
+Prob = Annotated[float, Field(ge=0.0, le=1.0)]
+NonNeg = Annotated[float, Field(ge=0.0)]
+
+
+class FaultConfig(BaseModel):
+    """Fault-injection switches. Probabilities are per datagram; times are emulator seconds from start."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    loss: Prob = 0.0
+    delay_s: NonNeg = 0.0  # fixed extra one-way delay
+    jitter_s: NonNeg = 0.0  # extra delay uniform in [0, jitter_s]; larger than the period ⇒ reordering
+    duplicate: Prob = 0.0
+    reorder: Prob = 0.0  # a datagram is held back and released after the next one
+    corrupt: Prob = 0.0  # one random bit flipped
+    direction: Literal["both", "to_controller", "to_hand"] = "both"
+    dropout_fingers: list[int] = Field(default_factory=list)  # tactile frames of these fingers are not sent
+    dropout_after_s: NonNeg = 0.0
+    dropout_duration_s: NonNeg = math.inf
+    frozen_after_s: NonNeg | None = None
+    dead_after_s: NonNeg | None = None
+    seed: int = 0
+
+
+class EmulatorConfig(BaseModel):
+    """The emulated hand's link, rates and firmware timeouts."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    host: str = "127.0.0.1"
+    port: int = Field(47_100, ge=0, le=65_535)  # 0: any free port (printed on the READY line)
+    key_file: Path | None = None
+    rate_hz: Annotated[float, Field(gt=0.0)] = 1000.0  # hand tick: plant step + JOINT_STATE
+    command_timeout_s: Annotated[float, Field(gt=0.0)] = 0.05  # ACTIVE without a command ⇒ HOLD
+    stop_after_s: NonNeg = 0.2  # HOLD for this long without a command ⇒ STOPPED
+    heartbeat_period_s: Annotated[float, Field(gt=0.0)] = 0.05
+    max_duration_s: Annotated[float, Field(gt=0.0)] = 3600.0
+    idle_exit_s: Annotated[float, Field(gt=0.0)] | None = None
+    faults: FaultConfig = Field(default_factory=FaultConfig)
+
+
+def make_plant_from_task(path: str | Path) -> Plant:
+    """Build the MuJoCo plant of a task file (imports ``sim`` lazily, so the emulator runs without it).
+
+    The integrator wires this to the sim package's factory; the expected entry point is
+    ``sim.make_plant(task: qproll.config.TaskConfig) -> Plant``.
+    """
+    from qproll.config import load_task
+
+    task = load_task(path)
+    import sim
+
+    factory = getattr(sim, "make_plant", None)
+    if factory is None:
+        raise RuntimeError(
+            "sim.make_plant(task) is not available yet: the MuJoCo plant is not wired into the emulator "
+            "(use --fake-plant for the in-repo stand-in)"
+        )
+    return factory(task)
+
+
+class _Link:
+    """One direction of the faulty link: decides per datagram what arrives, when, and how many times."""
+
+    def __init__(self, f: FaultConfig, active: bool, rng: random.Random) -> None:
+        self.f, self.active, self.rng = f, active, rng
+        self.heldback: tuple[bytes, Any] | None = None
+        self.counts = {"lost": 0, "duplicated": 0, "reordered": 0, "corrupted": 0, "delayed": 0}
+
+    def schedule(self, data: bytes, addr: Any, now: float) -> list[tuple[float, bytes, Any]]:
+        """(release time, datagram, address) for each copy that will be delivered."""
+        f, r = self.f, self.rng
+        if not self.active:
+            return [(now, data, addr)]
+        if f.loss and r.random() < f.loss:
+            self.counts["lost"] += 1
+            return []
+        if f.corrupt and r.random() < f.corrupt:
+            self.counts["corrupted"] += 1
+            b = bytearray(data)
+            bit = r.randrange(len(b) * 8)
+            b[bit // 8] ^= 1 << (bit % 8)
+            data = bytes(b)
+        copies = [data]
+        if f.duplicate and r.random() < f.duplicate:
+            self.counts["duplicated"] += 1
+            copies.append(data)
+        out = []
+        if f.reorder and self.heldback is None and r.random() < f.reorder:
+            self.counts["reordered"] += 1
+            self.heldback = (data, addr)
+            copies = copies[1:]
+        for c in copies:
+            d = f.delay_s + (r.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0)
+            if d > 0.0:
+                self.counts["delayed"] += 1
+            out.append((now + d, c, addr))
+        if self.heldback is not None and copies:
+            # Release the held-back datagram just after this one.
+            hb, self.heldback = self.heldback, None
+            out.append((out[-1][0] + 1e-6, hb[0], hb[1]))
+        return out
+
+
+class Emulator:
+    """The emulated hand. ``run()`` serves until a stop condition; see the module docstring."""
+
+    def __init__(
+        self,
+        plant: Plant,
+        config: EmulatorConfig,
+        out: Callable[[str], None] | None = None,
+        joint_limits: tuple[np.ndarray, np.ndarray] | None = None,
+        q_initial: np.ndarray | None = None,
+    ) -> None:
+        self.plant = plant
+        self.cfg = config
+        self.period_s = 1.0 / config.rate_hz
+        self._out = out or (lambda s: print(s, flush=True))
+        key = P.read_key_file(str(config.key_file)) if config.key_file else None
+        self.ep = UdpEndpoint(config.host, config.port, key=key, accept_any_source=True)
+        f = config.faults
+        rng = random.Random(f.seed)
+        self.tx = _Link(f, f.direction in ("both", "to_controller"), rng)
+        self.rx = _Link(f, f.direction in ("both", "to_hand"), rng)
+        self._queue: list[tuple[float, int, str, bytes, Any]] = []  # (release, n, "tx"/"rx", data, addr)
+        self._n = 0
+        n = len(plant.joint_names)
+        lim = joint_limits or getattr(plant, "joint_limits", None)
+        self.hard_min, self.hard_max = (
+            (np.asarray(lim[0], float), np.asarray(lim[1], float))
+            if lim
+            else (np.full(n, -np.pi), np.full(n, np.pi))
+        )
+        self.q_initial = q_initial
+        self.state = HandState.IDLE
+        self.reason = TerminationReason.NONE
+        self.controller: Address | None = None
+        self.controller_session: int | None = None
+        self.events: list[dict] = []
+        self.stats = {
+            "commands_applied": 0,
+            "commands_ignored": 0,
+            "not_controller": 0,
+            "overruns": 0,
+            "ticks": 0,
+        }
+        self._last_sent: list[bytes] = []
+        self._stop = False
+
+    # -- helpers ---------------------------------------------------------------------------------------
+
+    def _event(self, name: str, **kw: Any) -> None:
+        e = {"event": name, "t_wall": time.monotonic(), "t_plant": self.plant.time, **kw}
+        self.events.append(e)
+        self._out(json.dumps(e))
+
+    def _elapsed(self) -> float:
+        return time.monotonic() - self._t_start
+
+    def _frozen(self) -> bool:
+        f = self.cfg.faults
+        return f.frozen_after_s is not None and self._elapsed() >= f.frozen_after_s
+
+    def _dead(self) -> bool:
+        f = self.cfg.faults
+        return f.dead_after_s is not None and self._elapsed() >= f.dead_after_s
+
+    def _send(self, body: P.Message, t_capture: float, to: Address | None = None) -> None:
+        dest = to or self.controller
+        if dest is None:
+            return
+        data, _ = self.ep.encode_next(body, t_capture)
+        self._last_sent.append(data)
+        self._emit(data, dest)
+
+    def _emit(self, data: bytes, dest: Address) -> None:
+        now = time.monotonic()
+        for release, d, a in self.tx.schedule(data, dest, now):
+            if release <= now:
+                self.ep.send_bytes(d, a)
+            else:
+                self._n += 1
+                heapq.heappush(self._queue, (release, self._n, "tx", d, a))
+
+    def _hold_here(self) -> None:
+        q = self.plant.read().joints.q
+        self.plant.write(Command(self.plant.time, q.copy(), np.zeros_like(q), CommandMode.HOLD))
+
+    def _set_state(self, state: HandState, reason: TerminationReason, **kw: Any) -> None:
+        if state is self.state and reason is self.reason:
+            return
+        self.state, self.reason = state, reason
+        self._event(state.name.lower(), reason=reason.name, **kw)
+
+    # -- incoming ----------------------------------------------------------------------------------------
+
+    def _handle(self, data: bytes, addr: Address) -> None:
+        if self._dead():
+            return
+        pkt = self.ep.accept(data, addr)
+        if pkt is None:
+            return
+        h, b = pkt.header, pkt.body
+        self._t_last_rx = time.monotonic()
+        if isinstance(b, P.Control) and b.action is P.ControlAction.HELLO:
+            self._adopt(addr, h.session)
+            self._send(self._hand_info(), self.plant.time)
+            return
+        if addr != self.controller or h.session != self.controller_session:
+            self.stats["not_controller"] += 1
+            self.ep.reject("not_controller")
+            return
+        if self._frozen():
+            return
+        if isinstance(b, P.JointCommand):
+            self._command(b, h.seq)
+        elif isinstance(b, P.Control):
+            self._control(b, h.seq)
+        elif isinstance(b, P.EStop):
+            self._estop(b, h.seq)
+        # Heartbeats only show that the controller is alive; the command watchdog wants commands.
+
+    def _adopt(self, addr: Address, session: int) -> None:
+        if (addr, session) != (self.controller, self.controller_session):
+            self.controller, self.controller_session = addr, session
+            self._event("controller", address=list(addr), session=session)
+            if self.state not in (HandState.ESTOP,):
+                # A new controller starts from IDLE; a latched e-stop stays latched.
+                self._hold_here()
+                self._set_state(HandState.IDLE, TerminationReason.NONE)
+
+    def _hand_info(self) -> P.HandInfo:
+        q0 = self.q_initial if self.q_initial is not None else self._q_at_start
+        return P.HandInfo(
+            tuple(self.plant.joint_names),
+            self.plant.n_fingers,
+            self.cfg.rate_hz,
+            self.hard_min,
+            self.hard_max,
+            q0,
+            self.state,
+            self.reason,
+        )
+
+    def _ack(self, mtype: P.MsgType, action: int, seq: int, ok: bool) -> None:
+        res = P.AckResult.OK if ok else P.AckResult.REFUSED
+        self._send(P.Ack(mtype, action, res, self.state, seq, self.ep.session), self.plant.time)
+
+    def _command(self, c: P.JointCommand, seq: int) -> None:
+        if self.state not in (HandState.ACTIVE, HandState.HOLD):
+            self.stats["commands_ignored"] += 1
+            return
+        if c.q_des.size != len(self.plant.joint_names):
+            self.stats["commands_ignored"] += 1
+            return
+        self._t_last_cmd = time.monotonic()
+        self._last_cmd_seq = seq
+        if c.mode is WireMode.STOP:
+            self._hold_here()
+            reason = (
+                c.reason if c.reason is not TerminationReason.NONE else TerminationReason.CONTROLLER_REQUEST
+            )
+            self._set_state(HandState.STOPPED, reason, by="controller")
+            return
+        mode = CommandMode.HOLD if c.mode is WireMode.HOLD else CommandMode.TRACK
+        self.plant.write(Command(self.plant.time, c.q_des, c.dq_des, mode, seq))
+        self.stats["commands_applied"] += 1
+        if self.state is HandState.HOLD:
+            self._set_state(HandState.ACTIVE, TerminationReason.NONE, by="fresh command")
+
+    def _control(self, c: P.Control, seq: int) -> None:
+        A = P.ControlAction
+        ok = True
+        if c.action is A.ACTIVATE:
+            if self.state is HandState.ESTOP:
+                ok = False
+            else:
+                self._hold_here()
+                self._t_last_cmd = time.monotonic()
+                self._set_state(HandState.ACTIVE, TerminationReason.NONE)
+        elif c.action is A.DEACTIVATE:
+            if self.state is not HandState.ESTOP:
+                self._hold_here()
+                self._set_state(HandState.IDLE, TerminationReason.NONE)
+        elif c.action is A.RESET:
+            if self.state is HandState.ESTOP:
+                ok = False  # the hand must not move while the e-stop is latched
+            else:
+                self.plant.reset(c.arg)
+                self._t_epoch = time.monotonic() - self.plant.time
+                self._q_at_start = self.plant.read().joints.q.copy()
+                self._hold_here()
+                # A new session: the plant's clock restarted, old readings must not mix with new ones.
+                self.ep.new_session()
+                self._sent_seq = (-1, [-1] * self.plant.n_fingers)
+                self._set_state(HandState.IDLE, TerminationReason.NONE)
+                self._event("reset", seed=c.arg, session=self.ep.session)
+        self._ack(P.MsgType.CONTROL, int(c.action), seq, ok)
+
+    def _estop(self, e: P.EStop, seq: int) -> None:
+        if e.action is P.EStopAction.TRIGGER:
+            self._hold_here()
+            self._set_state(HandState.ESTOP, e.reason)
+        elif self.state is HandState.ESTOP:
+            self._hold_here()
+            self._set_state(HandState.IDLE, TerminationReason.NONE, by="explicit reset")
+        self._ack(P.MsgType.ESTOP, int(e.action), seq, True)
+
+    # -- the hand tick ----------------------------------------------------------------------------------
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        self.stats["ticks"] += 1
+        if self.state is HandState.ACTIVE and now - self._t_last_cmd > self.cfg.command_timeout_s:
+            self._hold_here()
+            self._set_state(
+                HandState.HOLD, TerminationReason.COMMAND_TIMEOUT, since_last_command_s=now - self._t_last_cmd
+            )
+            self._t_hold = now
+        elif self.state is HandState.HOLD and now - self._t_hold > self.cfg.stop_after_s:
+            self._set_state(
+                HandState.STOPPED,
+                TerminationReason.COMMAND_TIMEOUT,
+                since_last_command_s=now - self._t_last_cmd,
+            )
+        self.plant.step(self.period_s)
+        if self._dead():
+            if not self._was_dead:
+                self._was_dead = True
+                self._event("dead")
+            return
+        if self._frozen():
+            if not self._was_frozen:
+                self._was_frozen = True
+                self._frozen_packets = list(self._last_tick_packets)
+                self._event("frozen")
+            for d in self._frozen_packets:
+                if self.controller:
+                    self._emit(d, self.controller)
+            return
+        self._last_sent = []
+        obs = self.plant.read()
+        j = obs.joints
+        # Capture times go out on the hand's clock: the plant's clock, plus however far the plant has
+        # fallen behind the wall clock since the last reset (so a busy machine ages readings honestly).
+        lag = (now - self._t_epoch) - self.plant.time
+        self._send(P.JointState(j.q, j.dq, self.state, self.reason, self._last_cmd_seq), j.t_capture + lag)
+        f = self.cfg.faults
+        el = self._elapsed()
+        dropout = f.dropout_after_s <= el < f.dropout_after_s + f.dropout_duration_s
+        for r in obs.tactile:
+            if r.seq == self._sent_seq[1][r.finger]:
+                continue
+            self._sent_seq[1][r.finger] = r.seq
+            if dropout and r.finger in f.dropout_fingers:
+                continue
+            self._send(
+                P.TactileFrame(r.finger, r.in_contact, r.valid, r.T_af, r.nu_f, r.F_con_a), r.t_capture
+            )
+        o = obs.object
+        if o.seq != self._sent_seq[0]:
+            self._sent_seq = (o.seq, self._sent_seq[1])
+            self._send(P.ObjectPose(o.valid, o.T_wo), o.t_capture + lag)
+        if now - self._t_hb >= self.cfg.heartbeat_period_s:
+            self._t_hb = now
+            self._send(P.Heartbeat(P.Role.HAND, self.state, self.reason), self.plant.time + lag)
+        self._last_tick_packets = self._last_sent
+
+    # -- main loop --------------------------------------------------------------------------------------
+
+    def run(self) -> dict:
+        """Serve until a stop condition; returns the summary (also printed as the last line)."""
+        self._t_start = time.monotonic()
+        self._t_epoch = self._t_start - self.plant.time
+        self._t_last_rx = self._t_start
+        self._t_last_cmd = self._t_start
+        self._t_hold = self._t_start
+        self._t_hb = -math.inf
+        self._last_cmd_seq = 0
+        self._was_dead = self._was_frozen = False
+        self._last_tick_packets: list[bytes] = []
+        self._frozen_packets: list[bytes] = []
+        self._q_at_start = self.plant.read().joints.q.copy()
+        self._sent_seq = (-1, [-1] * self.plant.n_fingers)
+        host, port = self.ep.address
+        self._out(f"READY {host} {port}")
+        next_tick = self._t_start + self.period_s
+        try:
+            while not self._stop:
+                now = time.monotonic()
+                if now - self._t_start > self.cfg.max_duration_s:
+                    self._event("exit", why="max_duration_s")
+                    break
+                if self.cfg.idle_exit_s is not None and now - self._t_last_rx > self.cfg.idle_exit_s:
+                    self._event("exit", why="idle_exit_s")
+                    break
+                wake = next_tick if not self._queue else min(next_tick, self._queue[0][0])
+                if self.ep.wait_readable(wake - now):
+                    now = time.monotonic()
+                    for data, addr in self.ep.recv_datagrams():
+                        for release, d, a in self.rx.schedule(data, addr, now):
+                            if release <= now:
+                                self._handle(d, a)
+                            else:
+                                self._n += 1
+                                heapq.heappush(self._queue, (release, self._n, "rx", d, a))
+                now = time.monotonic()
+                while self._queue and self._queue[0][0] <= now:
+                    _, _, kind, d, a = heapq.heappop(self._queue)
+                    if kind == "tx":
+                        self.ep.send_bytes(d, a)
+                    else:
+                        self._handle(d, a)
+                if now >= next_tick:
+                    self._tick()
+                    next_tick += self.period_s
+                    behind = time.monotonic() - next_tick
+                    if behind > self.period_s:
+                        # Late by more than a tick: the next ticks run back to back to catch up (the
+                        # plant keeps real time); hopelessly late (machine stalled), resynchronise.
+                        self.stats["overruns"] += 1
+                        if behind > 50 * self.period_s:
+                            next_tick = time.monotonic() + self.period_s
+        finally:
+            self.ep.close()
+        summary = self.summary()
+        self._out(json.dumps(summary))
+        return summary
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def summary(self) -> dict:
+        return {
+            "event": "summary",
+            "state": self.state.name,
+            "reason": self.reason.name,
+            "transport": self.ep.counters.as_dict(),
+            "faults_tx": self.tx.counts,
+            "faults_rx": self.rx.counts,
+            **self.stats,
+        }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m hardware.emulator [TASK.yaml | --fake-plant] [options]``."""
+    ap = argparse.ArgumentParser(prog="python -m hardware.emulator", description=__doc__.split("\n")[0])
+    ap.add_argument("task", nargs="?", help="task YAML whose MuJoCo plant is served")
+    ap.add_argument("--fake-plant", action="store_true", help="serve the in-repo FakePlant instead of a task")
+    ap.add_argument("--host", default="127.0.0.1", help="bind address (loopback unless given)")
+    ap.add_argument("--port", type=int, default=47_100, help="UDP port (0: any free port)")
+    ap.add_argument(
+        "--key-file", type=Path, default=None, help="HMAC-SHA256 key file (mandatory off loopback)"
+    )
+    ap.add_argument("--rate-hz", type=float, default=1000.0)
+    ap.add_argument("--command-timeout-s", type=float, default=0.05)
+    ap.add_argument("--stop-after-s", type=float, default=0.2)
+    ap.add_argument("--max-duration-s", type=float, default=3600.0)
+    ap.add_argument("--idle-exit-s", type=float, default=None)
+    ap.add_argument("--faults", default="{}", help="FaultConfig as JSON, e.g. '{\"loss\": 0.05}'")
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    if bool(a.task) == a.fake_plant:
+        ap.error("give exactly one of TASK.yaml or --fake-plant")
+    cfg = EmulatorConfig(
+        host=a.host,
+        port=a.port,
+        key_file=a.key_file,
+        rate_hz=a.rate_hz,
+        command_timeout_s=a.command_timeout_s,
+        stop_after_s=a.stop_after_s,
+        max_duration_s=a.max_duration_s,
+        idle_exit_s=a.idle_exit_s,
+        faults=FaultConfig.model_validate_json(a.faults),
+    )
+    if a.fake_plant:
+        from hardware.fakeplant import FakePlant
+
+        plant: Plant = FakePlant()
+    else:
+        plant = make_plant_from_task(a.task)
+    plant.reset(a.seed)
+    emu = Emulator(plant, cfg)
+    signal.signal(signal.SIGTERM, lambda *_: emu.stop())
+    signal.signal(signal.SIGINT, lambda *_: emu.stop())
+    emu.run()
+    plant.close()
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    sys.exit(main())

@@ -1,0 +1,131 @@
+"""Start the emulator as a separate process on loopback and stop it for sure (tests, benchmark, CLI).
+
+The child's stdout is read by a thread into a queue of lines: the ``READY host port`` line, the JSON
+events and the final summary. Every wait has a timeout; leaving the ``with`` block sends SIGTERM, waits,
+and kills if the emulator does not exit.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+
+class EmulatorProcess:
+    """``python -m hardware.emulator`` as a child process.
+
+    Args:
+        args: emulator arguments (default: the fake plant on an OS-chosen loopback port).
+        ready_timeout_s: how long to wait for the READY line [s].
+        max_duration_s: passed to the emulator so it stops by itself even if this process dies.
+    """
+
+    def __init__(
+        self,
+        args: Sequence[str] = ("--fake-plant",),
+        ready_timeout_s: float = 20.0,
+        max_duration_s: float = 120.0,
+    ) -> None:
+        self.args = [*args]
+        if "--port" not in self.args:
+            self.args += ["--port", "0"]
+        if "--max-duration-s" not in self.args:
+            self.args += ["--max-duration-s", str(max_duration_s)]
+        self.ready_timeout_s = ready_timeout_s
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.events: list[dict[str, Any]] = []
+        self.summary: dict[str, Any] | None = None
+        self.proc: subprocess.Popen | None = None
+        self.host = "127.0.0.1"
+        self.port = 0
+
+    def start(self) -> EmulatorProcess:
+        env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+        # stderr to a file, not a pipe: an undrained pipe would block the emulator once it fills.
+        self._err = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "hardware.emulator", *self.args],
+            stdout=subprocess.PIPE,
+            stderr=self._err,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            env=env,
+        )
+        threading.Thread(target=self._reader, daemon=True).start()
+        t_end = time.monotonic() + self.ready_timeout_s
+        while True:
+            try:
+                line = self.lines.get(timeout=max(0.0, t_end - time.monotonic()))
+            except queue.Empty:
+                self.stop()
+                raise RuntimeError(
+                    f"emulator not ready within {self.ready_timeout_s} s: {self._stderr()}"
+                ) from None
+            if line.startswith("READY "):
+                _, self.host, port = line.split()
+                self.port = int(port)
+                return self
+            if line == "":
+                self.stop()
+                raise RuntimeError(f"emulator exited before READY: {self._stderr()}")
+
+    def _reader(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        for line in self.proc.stdout:
+            line = line.rstrip("\n")
+            if line.startswith("{"):
+                try:
+                    e = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if e.get("event") == "summary":
+                    self.summary = e
+                else:
+                    self.events.append(e)
+            self.lines.put(line)
+        self.lines.put("")
+
+    def _stderr(self) -> str:
+        self._err.seek(0)
+        return self._err.read()[-2000:]
+
+    def wait_event(self, name: str, timeout_s: float, after: int = 0) -> dict[str, Any] | None:
+        """The first event called ``name`` at index ≥ ``after``, waiting up to ``timeout_s`` [s]."""
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            for e in self.events[after:]:
+                if e.get("event") == name:
+                    return e
+            time.sleep(0.005)
+        return None
+
+    def stop(self, timeout_s: float = 5.0) -> dict[str, Any] | None:
+        """SIGTERM, wait for the summary, kill if needed. Returns the summary (None if killed)."""
+        p = self.proc
+        if p is None:
+            return self.summary
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=timeout_s)
+        t_end = time.monotonic() + 1.0
+        while self.summary is None and time.monotonic() < t_end:
+            time.sleep(0.01)
+        return self.summary
+
+    def __enter__(self) -> EmulatorProcess:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
