@@ -29,3 +29,36 @@ def random_spd(rng: np.random.Generator, kt: float = 2000.0, kr: float = 3.0) ->
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+R_TIP = 0.0127
+K_DIAG = np.diag([2.0, 2.0, 2.0, 2000.0, 2000.0, 2000.0])
+
+
+def random_grasp(seed: int, gravity: bool = True, n: int | None = None, F_ext: bool = True):
+    """A random grasp in exact static equilibrium (random surface, stiffnesses, loads, object pose)."""
+    from qproll.equilibrium import anchors_for_grip
+    from qproll.surfaces import Cylinder, Ellipsoid, Fingertip, Sphere
+
+    rng = np.random.default_rng(seed)
+    surface = [Sphere(0.04), Cylinder(0.03), Ellipsoid([0.05, 0.04, 0.03])][seed % 3]
+    n = int(rng.integers(3, 5)) if n is None else n
+    angles = np.sort(rng.uniform(0, 2 * np.pi, n)) + 0.3 * np.arange(n)
+    qs = [np.array([np.cos(a), np.sin(a), rng.uniform(-0.4, 0.4)]) * 0.05 for a in angles]
+    T_wo = random_pose(rng, 0.05)
+    tips = [Fingertip(R_TIP, dome_axis_f=tuple(rng.normal(size=3))) for _ in range(n)]
+    Ks = [random_spd(rng) for _ in range(n)]
+    T_af0 = [random_pose(rng, 0.02) for _ in range(n)]
+    return anchors_for_grip(
+        T_wo,
+        surface,
+        qs,
+        tips,
+        Ks,
+        T_af0,
+        rng.uniform(0.5, 4.0, n),
+        mass_kg=0.1 if gravity else 0.0,
+        com_o=rng.normal(size=3) * 0.005,
+        gravity_w=np.array([0.0, 0.0, -9.81]) if gravity else np.zeros(3),
+        F_ext=np.concatenate([rng.normal(size=3) * 0.02, rng.normal(size=3) * 0.3]) if F_ext else None,
+    )
