@@ -1,0 +1,40 @@
+name: cylinder_spin
+description: >
+  The paper's Fig. 7 task: a vertical cylinder (60 mm diameter) on an axial support is spun back and
+  forth by rolling three compliant hemispherical fingertips on it; the anchors move tangentially and the
+  domes roll, the object turns about the support axis.
+hand:
+  model_file: ../sim/models/qphand/qphand.xml
+  base_pose: {position_m: [0.0, 0.0, 0.06]}
+  servo: {kp_nm_per_rad: 6.0, kd_nms_per_rad: 0.08, gravity_compensation: true}
+  fingers:
+    - &finger
+      name: f0
+      anchor_body: f0_anchor
+      T_af0: {position_m: [0.0, 0.0, -0.042], rpy_rad: [3.141592653589793, 0.0, 0.0]}
+      fingertip: {radius_m: 0.0127, mass_kg: 0.007, friction: 1.0, cap_half_angle_rad: 1.2}
+      flexure:
+        stiffness: {rotational_nm_per_rad: [0.5, 0.5, 0.5], translational_n_per_m: [600.0, 600.0, 600.0]}
+        damping_s: 0.01
+    - {<<: *finger, name: f1, anchor_body: f1_anchor}
+    - {<<: *finger, name: f2, anchor_body: f2_anchor}
+object:
+  shape: {type: cylinder, radius_m: 0.03, half_length_m: 0.04, usable_half_length_m: 0.03}
+  mass_kg: 0.08
+  environment: {type: hinge, axis: [0, 0, 1], point_m: [0, 0, 0], friction_loss: 0.0005, damping: 0.0005}
+  friction: 1.0
+initial_grasp:
+  contacts:
+    - {finger: f0, azimuth_rad: 0.0, height_m: 0.0}
+    - {finger: f1, azimuth_rad: 2.0943951023931953, height_m: 0.0}
+    - {finger: f2, azimuth_rad: 4.1887902047863905, height_m: 0.0}
+  grip_force_n: 1.5
+  settle_s: 0.3
+motion:
+  waypoints:
+    - {t_s: 0.0, angle_rad: 0.0}
+    - {t_s: 2.0, angle_rad: 0.35}
+    - {t_s: 5.0, angle_rad: -0.35}
+    - {t_s: 7.0, angle_rad: 0.0}
+plant:
+  sim: {timestep_s: 0.001, integrator: implicitfast, contact_solref_s: 0.002}

@@ -1,0 +1,338 @@
+"""The plant's flexure law: F = −K log(T_f0f) realised exactly on the 6 flexure joint coordinates.
+
+Each fingertip body hangs below its rest frame {f0} on 3 slide + 3 hinge joints, in that order, so
+MuJoCo's chart of the deflection is (docs/sim.md §Flexure)
+
+    T_f0f(q) = (R, s),  R = Rx(a) Ry(b) Rz(c),  q = (s₁, s₂, s₃, a, b, c)  [m, rad].
+
+The law is the controller's (mechanics.md §3.1): in {f0} coordinates the flexure applies to the tip
+
+    F^f0 = (m, f) = −K X,  X = log(T_f0f)^∨ = (ω, J_l(ω)⁻¹ s)                         [N·m, N]
+
+and the generalised force on the flexure joints is τ = J_qᵀ F^f0, where J_q maps q̇ to the spatial twist
+of T_f0f in {f0}: ω = E θ̇ with E = [x̂, Rx(a) ŷ, Rx(a)Ry(b) ẑ], v = ṡ + [s] ω, hence
+
+    τ_s = f,  τ_θ = Eᵀ (m − s × f).                                                      [N, N·m]
+
+Two implementations compute the same numbers: a casadi expression compiled to C and called through
+casadi's zero-copy buffer interface (reading MuJoCo's ``qpos`` and writing ``qfrc_applied`` in place),
+and a vectorised numpy version (the fallback when no C compiler is available). The law is valid for
+rotational deflections below π/2 (the rotation vector is taken from the skew part of R), far beyond any
+flexure's range.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "CompiledFlexure",
+    "NumpyFlexure",
+    "flexure_coordinates",
+    "flexure_pose",
+    "flexure_terms",
+    "make_flexure_backend",
+]
+
+# Series of coefficients that cancel at θ = 0 are used below this angle [rad]; 10 terms make the
+# truncation error < 1e-25 there, and the closed forms above it lose < 1e-15 to cancellation.
+_SERIES_BELOW = 0.5
+_N_TERMS = 10
+# θ/sinθ = 1/f₁ with f₁ = Σ (−1)ᵏ θ²ᵏ/(2k+1)!
+_F1 = [(-1.0) ** k / math.factorial(2 * k + 1) for k in range(_N_TERMS)]
+# e(θ) = 1/θ² − cot(θ/2)/(2θ) = Σ_{n≥1} −(−1)ⁿ B₂ₙ θ²ⁿ⁻²/(2n)!, Bernoulli numbers B₂ … B₂₀.
+_B2N = [1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510, 43867 / 798, -174611 / 330]
+_E = [-((-1.0) ** n) * b / math.factorial(2 * n) for n, b in enumerate(_B2N, start=1)]
+
+
+def _horner(coef: Sequence[float], t2):
+    acc = 0.0 * t2
+    for c in coef[::-1]:
+        acc = acc * t2 + c
+    return acc
+
+
+# --------------------------------------------------------------------------------------------------
+# Reference (one finger, plain numpy): the definition the fast versions are tested against.
+
+
+def _rot(axis: int, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R = np.eye(3)
+    R[i, i] = R[j, j] = c
+    R[i, j], R[j, i] = -s, s
+    return R
+
+
+def flexure_pose(q: np.ndarray) -> np.ndarray:
+    """T_f0f (4×4) of the flexure joint coordinates q = (s, a, b, c) [m, rad] (MuJoCo's chart)."""
+    T = np.eye(4)
+    T[:3, :3] = _rot(0, q[3]) @ _rot(1, q[4]) @ _rot(2, q[5])
+    T[:3, 3] = q[:3]
+    return T
+
+
+def flexure_coordinates(T_f0f: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`flexure_pose`: q = (s, a, b, c) with R = Rx(a) Ry(b) Rz(c), |b| < π/2."""
+    R = T_f0f[:3, :3]
+    b = math.asin(max(-1.0, min(1.0, R[0, 2])))
+    a = math.atan2(-R[1, 2], R[2, 2])
+    c = math.atan2(-R[0, 1], R[0, 0])
+    return np.array([*T_f0f[:3, 3], a, b, c])
+
+
+def flexure_terms(q: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(τ, F^f0) of one flexure at coordinates q: the generalised force [N, N·m] on the 6 joints and the
+    wrench (m, f) the flexure applies to the tip, in {f0} [N·m, N]. Uses :mod:`qproll.lie`."""
+    from qproll.lie import log_se3
+
+    T = flexure_pose(q)
+    F = -K @ log_se3(T)
+    s, a, b = q[:3], q[3], q[4]
+    Rx = _rot(0, a)
+    E = np.column_stack([[1.0, 0.0, 0.0], Rx[:, 1], (Rx @ _rot(1, b))[:, 2]])
+    tau = np.concatenate([F[3:], E.T @ (F[:3] - np.cross(s, F[3:]))])
+    return tau, F
+
+
+# --------------------------------------------------------------------------------------------------
+# Vectorised numpy backend
+
+
+class NumpyFlexure:
+    """All fingers at once in numpy: reads ``qpos``, writes the flexure entries of ``qfrc_applied``, the per-finger wrench ``F_f0`` (n×6, [N·m, N]) and pose ``R_f0f`` (n×3×3), ``s_f0f``
+    (n×3 [m])."""
+
+    name = "numpy"
+
+    def __init__(self, K: np.ndarray, qpos_adr: np.ndarray, dof_adr: np.ndarray):
+        self.K = np.asarray(K, dtype=float)  # (n, 6, 6)
+        self.n = self.K.shape[0]
+        self._qi = (np.asarray(qpos_adr)[:, None] + np.arange(6)).astype(np.intp)
+        self._di = (np.asarray(dof_adr)[:, None] + np.arange(6)).astype(np.intp)
+        self.F_f0 = np.zeros((self.n, 6))
+        self.R_f0f = np.tile(np.eye(3), (self.n, 1, 1))
+        self.s_f0f = np.zeros((self.n, 3))
+        self._qpos: np.ndarray | None = None
+        self._qfrc: np.ndarray | None = None
+
+    def bind(self, qpos: np.ndarray, qfrc_applied: np.ndarray) -> None:
+        """Use these arrays (MuJoCo's ``data.qpos``, ``data.qfrc_applied``) from now on; zeroes the
+        latter (only the flexure entries are written afterwards)."""
+        self._qpos, self._qfrc = qpos, qfrc_applied
+        qfrc_applied[:] = 0.0
+
+    def __call__(self) -> None:
+        q = self._qpos[self._qi]
+        s, a, b, c = q[:, :3], q[:, 3], q[:, 4], q[:, 5]
+        ca_, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+        R = self.R_f0f
+        # R = Rx(a) Ry(b) Rz(c)
+        R[:, 0, 0] = cb * cc
+        R[:, 0, 1] = -cb * sc
+        R[:, 0, 2] = sb
+        R[:, 1, 0] = ca_ * sc + sa * sb * cc
+        R[:, 1, 1] = ca_ * cc - sa * sb * sc
+        R[:, 1, 2] = -sa * cb
+        R[:, 2, 0] = sa * sc - ca_ * sb * cc
+        R[:, 2, 1] = sa * cc + ca_ * sb * sc
+        R[:, 2, 2] = ca_ * cb
+        self.s_f0f[:] = s
+        sv = 0.5 * np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1)
+        sn = np.sqrt((sv * sv).sum(1))
+        cs = 0.5 * (R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0)
+        th = np.arctan2(sn, cs)
+        small = th < _SERIES_BELOW
+        t2 = th * th
+        ts = np.where(small, 1.0, th)
+        inv_f1 = np.where(small, 1.0 / _horner(_F1, t2), ts / np.where(small, 1.0, np.sin(ts)))
+        e = np.where(small, _horner(_E, t2), 1.0 / ts**2 - np.cos(0.5 * ts) / (2.0 * ts * np.sin(0.5 * ts)))
+        w = sv * inv_f1[:, None]
+        wxs = np.cross(w, s)
+        v = s - 0.5 * wxs + e[:, None] * np.cross(w, wxs)
+        X = np.concatenate([w, v], 1)
+        F = -np.einsum("nij,nj->ni", self.K, X)
+        self.F_f0[:] = F
+        m, f = F[:, :3], F[:, 3:]
+        mm = m - np.cross(s, f)
+        # E columns: x̂, Rx(a)ŷ = (0, cos a, sin a), Rx(a)Ry(b)ẑ = (sin b, −sin a cos b, cos a cos b)
+        tau = np.empty((self.n, 6))
+        tau[:, :3] = f
+        tau[:, 3] = mm[:, 0]
+        tau[:, 4] = ca_ * mm[:, 1] + sa * mm[:, 2]
+        tau[:, 5] = sb * mm[:, 0] - sa * cb * mm[:, 1] + ca_ * cb * mm[:, 2]
+        self._qfrc[self._di] = tau
+
+
+# --------------------------------------------------------------------------------------------------
+# casadi backend, generated C
+
+
+def _casadi_function(n: int):
+    """casadi Function of n fingers: inputs q_i (6) for each finger and K (36n, column-major per
+    finger); outputs τ_i (6) for each finger, F (6n) and pose (12n: R column-major, then s)."""
+    import casadi as ca
+
+    qs = [ca.SX.sym(f"q{i}", 6) for i in range(n)]
+    Ks = ca.SX.sym("K", 36 * n)
+    taus, Fs, poses = [], [], []
+    for i, q in enumerate(qs):
+        s, a, b, c = q[:3], q[3], q[4], q[5]
+        ca_, sa, cb, sb, cc, sc = ca.cos(a), ca.sin(a), ca.cos(b), ca.sin(b), ca.cos(c), ca.sin(c)
+        R = ca.vertcat(
+            ca.horzcat(cb * cc, -cb * sc, sb),
+            ca.horzcat(ca_ * sc + sa * sb * cc, ca_ * cc - sa * sb * sc, -sa * cb),
+            ca.horzcat(sa * sc - ca_ * sb * cc, sa * cc + ca_ * sb * sc, ca_ * cb),
+        )
+        sv = 0.5 * ca.vertcat(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
+        sn = ca.sqrt(ca.dot(sv, sv))
+        cs = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+        th = ca.atan2(sn, cs)
+        t2 = th * th
+        small = th < _SERIES_BELOW
+        ts = ca.if_else(small, 1.0, th)
+        inv_f1 = ca.if_else(small, 1.0 / _horner(_F1, t2), ts / ca.sin(ts))
+        e = ca.if_else(small, _horner(_E, t2), 1.0 / ts**2 - ca.cos(0.5 * ts) / (2.0 * ts * ca.sin(0.5 * ts)))
+        w = sv * inv_f1
+        wxs = ca.cross(w, s)
+        v = s - 0.5 * wxs + e * ca.cross(w, wxs)
+        K = ca.reshape(Ks[36 * i : 36 * (i + 1)], 6, 6)
+        F = -ca.mtimes(K, ca.vertcat(w, v))
+        m, f = F[:3], F[3:]
+        mm = m - ca.cross(s, f)
+        tau = ca.vertcat(
+            f,
+            mm[0],
+            ca_ * mm[1] + sa * mm[2],
+            sb * mm[0] - sa * cb * mm[1] + ca_ * cb * mm[2],
+        )
+        taus.append(tau)
+        Fs.append(F)
+        poses.append(ca.vertcat(ca.reshape(R, 9, 1), s))
+    return ca.Function(f"qproll_flexure{n}", [*qs, Ks], [*taus, ca.vertcat(*Fs), ca.vertcat(*poses)])
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "qproll" / "flexure"
+
+
+def _compiled_library(n: int) -> tuple[str, Path]:
+    """Generate C for n fingers, compile it once with gcc -O3 into the user cache, return (name, .so)."""
+    import casadi as ca
+
+    fun = _casadi_function(n)
+    name = fun.name()
+    with tempfile.TemporaryDirectory() as tmp:
+        c_file = Path(tmp) / f"{name}.c"
+        gen = ca.CodeGenerator(c_file.name, {"with_header": False})
+        gen.add(fun)
+        gen.generate(tmp + os.sep)
+        source = c_file.read_text()
+        key = hashlib.sha1(source.encode()).hexdigest()[:16]
+        cache = _cache_dir()
+        so = cache / f"{name}_{key}.so"
+        if so.is_file():
+            return name, so
+        cache.mkdir(parents=True, exist_ok=True)
+        cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+        if cc is None:
+            raise RuntimeError("no C compiler found (gcc or cc)")
+        tmp_so = Path(tmp) / so.name
+        subprocess.run(
+            [cc, "-O3", "-fPIC", "-shared", str(c_file), "-o", str(tmp_so), "-lm"],
+            check=True,
+            capture_output=True,
+            timeout=120,
+        )
+        # Atomic: another process may compile the same file at the same time.
+        part = cache / f".{so.name}.{os.getpid()}"
+        shutil.copyfile(tmp_so, part)
+        os.replace(part, so)
+    return name, so
+
+
+class CompiledFlexure:
+    """The flexure law as compiled C, evaluated in place on MuJoCo's arrays (no copies per call).
+
+    Same outputs as :class:`NumpyFlexure`. The flexure coordinates of each finger are contiguous in
+    ``qpos`` and ``qfrc_applied`` (6 joints of one body), so each finger's slice is handed to casadi as a
+    memoryview once, in :meth:`bind`; a call is then one C function evaluation (~2 µs for 3 fingers).
+    Other entries of ``qfrc_applied`` are zeroed by :meth:`bind` and never written.
+    """
+
+    name = "compiled"
+
+    def __init__(self, K: np.ndarray, qpos_adr: np.ndarray, dof_adr: np.ndarray):
+        import casadi as ca
+
+        self.K = np.asarray(K, dtype=float)
+        self.n = self.K.shape[0]
+        self._qadr = [int(x) for x in qpos_adr]
+        self._dadr = [int(x) for x in dof_adr]
+        fname, so = _compiled_library(self.n)
+        self._fun = ca.external(fname, str(so))
+        self._K_flat = np.ascontiguousarray(np.concatenate([k.T.ravel() for k in self.K]))  # column-major
+        self._F = np.zeros(6 * self.n)
+        self._pose = np.zeros(12 * self.n)
+        self.F_f0 = self._F.reshape(self.n, 6)
+        pose = self._pose.reshape(self.n, 12)
+        # R is stored column-major: pose[:, :9] reshaped (3, 3) row-wise is Rᵀ.
+        self._RT = pose[:, :9].reshape(self.n, 3, 3)
+        self.s_f0f = pose[:, 9:]
+        self._buf = None
+        self._ev = None
+
+    @property
+    def R_f0f(self) -> np.ndarray:
+        """Rotations of T_f0f (n×3×3; a transposed view, no copy)."""
+        return self._RT.transpose(0, 2, 1)
+
+    def bind(self, qpos: np.ndarray, qfrc_applied: np.ndarray) -> None:
+        """Point the compiled function at MuJoCo's ``qpos`` and ``qfrc_applied`` (kept alive by the caller)."""
+        buf, ev = self._fun.buffer()
+        n = self.n
+        self._views = []  # the memoryviews must outlive the buffer's use of them
+        for i in range(n):
+            vq = memoryview(qpos[self._qadr[i] : self._qadr[i] + 6])
+            vt = memoryview(qfrc_applied[self._dadr[i] : self._dadr[i] + 6])
+            buf.set_arg(i, vq)
+            buf.set_res(i, vt)
+            self._views += [vq, vt]
+        vk, vf, vp = memoryview(self._K_flat), memoryview(self._F), memoryview(self._pose)
+        buf.set_arg(n, vk)
+        buf.set_res(n, vf)
+        buf.set_res(n + 1, vp)
+        self._views += [vk, vf, vp]
+        qfrc_applied[:] = 0.0
+        self._buf, self._ev = buf, ev
+
+    def __call__(self) -> None:
+        self._ev()
+
+
+def make_flexure_backend(
+    K: np.ndarray, qpos_adr: np.ndarray, dof_adr: np.ndarray, backend: str = "auto"
+) -> CompiledFlexure | NumpyFlexure:
+    """The flexure law for n fingers with stiffnesses ``K`` (n×6×6): ``"compiled"``, ``"numpy"``, or
+    ``"auto"`` (compiled when a C compiler works, numpy otherwise)."""
+    if backend == "numpy":
+        return NumpyFlexure(K, qpos_adr, dof_adr)
+    if backend == "compiled":
+        return CompiledFlexure(K, qpos_adr, dof_adr)
+    if backend != "auto":
+        raise ValueError(f"flexure backend must be 'auto', 'compiled' or 'numpy', got {backend!r}")
+    try:
+        return CompiledFlexure(K, qpos_adr, dof_adr)
+    except (RuntimeError, OSError, subprocess.SubprocessError):
+        return NumpyFlexure(K, qpos_adr, dof_adr)

@@ -1,0 +1,203 @@
+"""Initial grasp: hand joint angles, flexure coordinates and object pose consistent with a squeezing grasp.
+
+Route (docs/sim.md §Initial grasp):
+
+1. Hand joints: ``initial_grasp.joint_angles_rad`` as given, or inverse kinematics on the MuJoCo model
+   placing each rest dome centre at c = p + (r − δ) n, where p, n are the contact point on the object
+   and its outward normal and δ = f_grip · nᵀ(C_flex + J kp⁻¹ Jᵀ) n is the normal compression (flexure
+   plus servo compliance) that produces the grip force ``grip_force_n``. Fingers with more than three
+   joints also align the dome axis with −n, at a lower weight.
+2. Flexure coordinates: each tip is translated (no rotation) out of the object along the contact normal
+   until it just touches, so the initial contact force is the flexure's, without an impact.
+3. The plant then settles the scene for ``settle_s`` with the servos holding the joint angles.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from qproll.config import GraspContactConfig, TaskConfig
+from sim.build import SceneIndex
+
+__all__ = ["contact_targets", "place_grasp", "solve_grasp_ik", "surface_point"]
+
+
+def surface_point(task: TaskConfig, contact: GraspContactConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Contact point p [m] and unit outward normal n on the object surface, in {w}, at the task pose."""
+    shape = task.object.shape
+    T = task.object.pose.matrix()
+    R, o = T[:3, :3], T[:3, 3]
+    if contact.azimuth_rad is not None:
+        if shape.type != "cylinder":
+            raise ValueError(f"finger {contact.finger}: azimuth_rad is for cylinders; give 'direction'")
+        c, s = math.cos(contact.azimuth_rad), math.sin(contact.azimuth_rad)
+        p = np.array([shape.radius_m * c, shape.radius_m * s, contact.height_m])
+        n = np.array([c, s, 0.0])
+        return o + R @ p, R @ n
+    if contact.direction is None:
+        raise ValueError(f"finger {contact.finger}: give azimuth_rad or direction")
+    d = np.asarray(contact.direction, dtype=float)
+    d /= np.linalg.norm(d)
+    if shape.type == "sphere":
+        p, n = shape.radius_m * d, d
+    elif shape.type == "ellipsoid":
+        a = np.array(shape.semi_axes_m)
+        p = d / math.sqrt(float(np.sum(d * d / (a * a))))
+        n = p / (a * a)
+        n /= np.linalg.norm(n)
+    elif shape.type == "box":
+        # Rounded box = points within edge_radius of the inner box; bisect along the ray.
+        c_in = np.array(shape.half_sizes_m) - shape.edge_radius_m
+
+        def dist(x: np.ndarray) -> float:
+            return float(np.linalg.norm(x - np.clip(x, -c_in, c_in)))
+
+        lo, hi = 0.0, float(np.linalg.norm(shape.half_sizes_m)) + shape.edge_radius_m
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if dist(mid * d) < shape.edge_radius_m else (lo, mid)
+        p = lo * d
+        n = p - np.clip(p, -c_in, c_in)
+        n /= np.linalg.norm(n)
+    else:  # cylinder given a direction: radial point at the direction's height
+        radial = np.array([d[0], d[1], 0.0])
+        if np.linalg.norm(radial) < 1e-9:
+            raise ValueError(f"finger {contact.finger}: direction along the cylinder axis")
+        scale = shape.radius_m / np.linalg.norm(radial)
+        p, n = d * scale, radial / np.linalg.norm(radial)
+    return o + R @ p, R @ n
+
+
+def contact_targets(task: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(p, n) per finger in task finger order, each (n_fingers, 3), from ``initial_grasp.contacts``."""
+    by_name = {c.finger: c for c in task.initial_grasp.contacts or []}
+    ps, ns = [], []
+    for f in task.hand.fingers:
+        if f.name not in by_name:
+            raise ValueError(f"initial_grasp.contacts has no entry for finger {f.name!r}")
+        p, n = surface_point(task, by_name[f.name])
+        ps.append(p)
+        ns.append(n)
+    return np.array(ps), np.array(ns)
+
+
+def _finger_joint_columns(m: mujoco.MjModel, idx: SceneIndex, i: int) -> np.ndarray:
+    """Hand-joint indices (into q) that move finger i's anchor."""
+    b = int(idx.anchor_body[i])
+    chain = set()
+    while b > 0:
+        chain.add(b)
+        b = int(m.body_parentid[b])
+    cols = [k for k, a in enumerate(idx.hand_dof_adr) if int(m.dof_bodyid[a]) in chain]
+    return np.array(cols, dtype=int)
+
+
+def solve_grasp_ik(
+    m: mujoco.MjModel,
+    d: mujoco.MjData,
+    idx: SceneIndex,
+    centres: np.ndarray,
+    normals: np.ndarray,
+    q0: np.ndarray,
+    iterations: int = 200,
+    axis_weight: float = 0.02,
+) -> np.ndarray:
+    """Joint angles placing each rest frame f0 at ``centres`` (n×3 [m]) — damped least squares with
+    joint limits — and, for fingers with more than 3 joints, the dome axis (z of {f0}) along −normal
+    (error weighted by ``axis_weight`` [m/rad]). Flexure coordinates are held at zero."""
+    q = np.clip(q0.astype(float).copy(), idx.joint_range[:, 0], idx.joint_range[:, 1])
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    cols = [_finger_joint_columns(m, idx, i) for i in range(idx.n_fingers)]
+    for i in range(idx.n_fingers):
+        d.qpos[idx.flex_qpos_adr[i] : idx.flex_qpos_adr[i] + 6] = 0.0
+    for _ in range(iterations):
+        d.qpos[idx.hand_qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        worst = 0.0
+        for i in range(idx.n_fingers):
+            b = int(idx.tip_body[i])
+            e_p = centres[i] - d.xpos[b]
+            mujoco.mj_jacBody(m, d, jacp, jacr, b)
+            dof = idx.hand_dof_adr[cols[i]]
+            Jp = jacp[:, dof]
+            if len(dof) > 3:
+                a = d.xmat[b].reshape(3, 3)[:, 2]
+                e_r = np.cross(a, -normals[i])
+                J = np.vstack([Jp, axis_weight * jacr[:, dof]])
+                e = np.concatenate([e_p, axis_weight * e_r])
+            else:
+                J, e = Jp, e_p
+            dq = J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(J.shape[0]), e)
+            q[cols[i]] += np.clip(dq, -0.2, 0.2)
+            worst = max(worst, float(np.linalg.norm(e_p)))
+        q = np.clip(q, idx.joint_range[:, 0], idx.joint_range[:, 1])
+        if worst < 1e-10:
+            break
+    d.qpos[idx.hand_qpos_adr] = q
+    mujoco.mj_kinematics(m, d)
+    return q
+
+
+def _normal_compliance(m: mujoco.MjModel, d: mujoco.MjData, idx: SceneIndex, i: int, n: np.ndarray) -> float:
+    """nᵀ(C_flex + J kp⁻¹ Jᵀ)n [m/N]: compliance along n of flexure i plus its finger's servos."""
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_comPos(m, d)
+    b = int(idx.tip_body[i])
+    R_wf0 = d.xmat[b].reshape(3, 3)  # flexure coordinates are zero here
+    Ctt = np.linalg.inv(idx.K[i])[3:, 3:]
+    n_f0 = R_wf0.T @ n
+    jacp = np.zeros((3, m.nv))
+    mujoco.mj_jacBody(m, d, jacp, None, b)
+    Jp = jacp[:, idx.hand_dof_adr[_finger_joint_columns(m, idx, i)]]
+    return float(n_f0 @ Ctt @ n_f0 + (n @ Jp) @ (Jp.T @ n) / idx.kp)
+
+
+def _touch(m: mujoco.MjModel, d: mujoco.MjData, idx: SceneIndex, passes: int = 3) -> None:
+    """Translate each tip (flexure slides) out of the object along the contact normal until it touches."""
+    for _ in range(passes):
+        mujoco.mj_forward(m, d)
+        for c in range(d.ncon):
+            con = d.contact[c]
+            g1, g2 = int(con.geom[0]), int(con.geom[1])
+            i = max(idx.geom_finger[g1], idx.geom_finger[g2])
+            if i < 0 or not (idx.geom_is_object[g1] or idx.geom_is_object[g2]) or con.dist >= 0.0:
+                continue
+            normal = con.frame[:3].copy()  # from geom1 to geom2
+            out = normal if idx.geom_is_object[g1] else -normal  # object outward, into the dome
+            a = int(idx.flex_qpos_adr[i])
+            # The slides move along the axes of {f0} = {a}·T_af0.
+            R_wa = d.xmat[idx.anchor_body[i]].reshape(3, 3)
+            R_wf0 = R_wa @ idx.T_af0[i][:3, :3]
+            d.qpos[a : a + 3] += R_wf0.T @ out * (-con.dist)
+
+
+def place_grasp(m: mujoco.MjModel, d: mujoco.MjData, idx: SceneIndex, task: TaskConfig) -> np.ndarray:
+    """Set the object pose, hand joints and flexure coordinates of the initial grasp in ``d``; return the
+    joint angles the servos should hold."""
+    mujoco.mj_resetData(m, d)
+    # Object at its task pose (its joint coordinates are zero there by construction).
+    ig = task.initial_grasp
+    if ig.joint_angles_rad is not None:
+        q = np.asarray(ig.joint_angles_rad, dtype=float)
+        if q.shape != (len(idx.joint_names),):
+            raise ValueError(
+                f"initial_grasp.joint_angles_rad has {q.size} values, the hand has {len(idx.joint_names)} joints"
+            )
+        d.qpos[idx.hand_qpos_adr] = q
+    else:
+        p, n = contact_targets(task)
+        q = np.mean(idx.joint_range, axis=1)
+        r = idx.radius[:, None]
+        q = solve_grasp_ik(m, d, idx, p + r * n, n, q)
+        delta = np.array(
+            [ig.grip_force_n * _normal_compliance(m, d, idx, i, n[i]) for i in range(idx.n_fingers)]
+        )
+        q = solve_grasp_ik(m, d, idx, p + (r - delta[:, None]) * n, n, q)
+    _touch(m, d, idx)
+    d.ctrl[idx.actuator_id] = q
+    mujoco.mj_forward(m, d)
+    return q

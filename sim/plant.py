@@ -1,0 +1,400 @@
+"""SimPlant: the MuJoCo plant behind :class:`qproll.plant.Plant`.
+
+Per physics step (``step``): one ``mj_step``, then the flexure law of the new state (:mod:`sim.flexure`,
+written straight into ``qfrc_applied`` for the next step), the slip integral, and — only when a sensor
+frame is due — the true tactile state handed to the sensor models (:mod:`sim.sensors`). Contact data
+(points, normals, forces) come from the step's collision pass, i.e. from the state at the start of the
+step (one physics step, 1 ms, behind the poses). :meth:`SimPlant.truth` recomputes everything
+consistently from the current state on a scratch copy, so calling it never changes the simulation.
+
+Frames and signs are those of :mod:`qproll.plant`: the tactile wrench is the wrench the fingertip applies
+to the object, (m, f) in {a}; ν is the unit direction from the dome centre to the contact, in {f}.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from qproll.config import TaskConfig
+from qproll.lie import Ad, inv_pose
+from qproll.plant import Command, CommandMode, Observation
+from sim.build import build_model
+from sim.flexure import make_flexure_backend
+from sim.grasp_init import place_grasp
+from sim.sensors import SensorSuite
+
+__all__ = ["SimPlant", "SimTruth"]
+
+
+@dataclass
+class SimTruth:
+    """Ground truth at one instant (for logs and tests). Per-finger arrays have the finger first.
+
+    Attributes:
+        t: plant time [s].
+        T_wo: object pose (4×4); V_wo: object spatial twist (ω, v) [rad/s, m/s].
+        env_q: object joint coordinates (hinge angle [rad], slide [m]; free: qpos (7)).
+        q, dq: hand joint positions and rates.
+        T_wa, T_wf, T_af: anchor pose, fingertip pose, fingertip in anchor (n×4×4).
+        F_flex_w: wrench of the flexure on the tip, spatial (m about the world origin, f) [N·m, N].
+        F_flex_f0: the same in {f0} coordinates (= −K log T_f0f).
+        in_contact: dome touches the object.
+        contact_point_w: contact point (MuJoCo's, mid-penetration) [m]; NaN without contact.
+        contact_normal_w: object's outward unit normal there (points into the dome).
+        nu_f: unit direction from the dome centre to the contact, in {f}.
+        F_con_w: wrench the fingertip applies to the object from MuJoCo's contact forces, spatial [N·m, N].
+        F_con_a: the same in the anchor frame {a} (the tactile sensor's frame and sign).
+        penetration_m: deepest penetration of the dome into the object [m] (≥ 0).
+        slip_m: accumulated ∫‖tangential relative velocity at the contact‖ dt since reset [m].
+    """
+
+    t: float
+    T_wo: np.ndarray
+    V_wo: np.ndarray
+    env_q: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    T_wa: np.ndarray
+    T_wf: np.ndarray
+    T_af: np.ndarray
+    F_flex_w: np.ndarray
+    F_flex_f0: np.ndarray
+    in_contact: np.ndarray
+    contact_point_w: np.ndarray
+    contact_normal_w: np.ndarray
+    nu_f: np.ndarray
+    F_con_w: np.ndarray
+    F_con_a: np.ndarray
+    penetration_m: np.ndarray
+    slip_m: np.ndarray
+
+
+def _pose(xpos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = xmat.reshape(3, 3)
+    T[:3, 3] = xpos
+    return T
+
+
+class SimPlant:
+    """The task's MuJoCo scene with position servos, exact flexures and simulated sensors.
+
+    Args:
+        task: the task (hand, object, environment, plant settings).
+        seed: seed of the sensor noise (default ``task.plant.seed``); ``reset(seed)`` can change it.
+        flexure_backend: ``"auto"`` (compiled C when possible), ``"compiled"`` or ``"numpy"``.
+        sensors: false never samples the sensor models (observations then carry only the encoders; the
+            tactile and vision readings stay invalid and stale) — for benchmarking the plant alone.
+        track_slip: integrate the slip measure every physics step (costs a contact scan per step).
+    """
+
+    def __init__(
+        self,
+        task: TaskConfig,
+        seed: int | None = None,
+        flexure_backend: str = "auto",
+        sensors: bool = True,
+        track_slip: bool = True,
+    ):
+        self.task = task
+        self.model, self.index = build_model(task)
+        self.data = mujoco.MjData(self.model)
+        self._scratch = mujoco.MjData(self.model)
+        idx = self.index
+        self._seed = task.plant.seed if seed is None else seed
+        self._use_sensors = sensors
+        self._track_slip = track_slip
+        self.flexure = make_flexure_backend(idx.K, idx.flex_qpos_adr, idx.flex_dof_adr, flexure_backend)
+        self.flexure.bind(self.data.qpos, self.data.qfrc_applied)
+        n = idx.n_fingers
+        self._dt = float(self.model.opt.timestep)
+        margin = task.hand.joint_limits.position_margin_rad
+        self._q_lo = idx.joint_range[:, 0] + margin
+        self._q_hi = idx.joint_range[:, 1] - margin
+        self._dq_max = task.hand.joint_limits.max_velocity_rad_s
+        self._kd_over_kp = idx.kd / idx.kp
+        self._q_des = np.zeros(len(idx.joint_names))
+        self._dq_des = np.zeros(len(idx.joint_names))
+        self._ctrl_adr = np.asarray(idx.actuator_id)
+        # Preallocated per-finger buffers for the true tactile state.
+        self._T_af = np.tile(np.eye(4), (n, 1, 1))
+        self._nu_f = np.zeros((n, 3))
+        self._nu_f[:, 2] = 1.0
+        self._in_contact = np.zeros(n, dtype=bool)
+        self._T_wo = np.eye(4)
+        self._slip = np.zeros(n)
+        self._body_root = self.model.body_rootid.copy()
+        # finger of a (geom1, geom2) contact pair when it is a dome–object pair, −1 otherwise
+        ng = self.model.ngeom
+        self._pair_finger = np.full((ng, ng), -1, dtype=np.intp)
+        for i, gd in enumerate(idx.dome_geom):
+            self._pair_finger[gd, idx.object_geoms] = i
+            self._pair_finger[idx.object_geoms, gd] = i
+        # Wrench map {f0} → {a}: F^a = Ad_{T_f0a}ᵀ F^f0, constant.
+        self._Ad_f0a_T = np.array([Ad(inv_pose(T)).T for T in idx.T_af0])
+        self._preload = np.zeros(6)
+        if idx.preload_n > 0.0:
+            self._preload[:3] = -idx.preload_n * np.asarray(idx.env_axis)
+        self._warnings0 = np.zeros(len(self.data.warning), dtype=int)
+        self.sensors: SensorSuite | None = None
+        self._hold_q: np.ndarray | None = None
+
+    # ------------------------------------------------------------------------------------------------
+    # Plant protocol
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.index.joint_names
+
+    @property
+    def n_fingers(self) -> int:
+        return self.index.n_fingers
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def reset(self, seed: int | None = None) -> Observation:
+        """Place the initial grasp (sim.grasp_init), settle it for ``initial_grasp.settle_s`` with the
+        servos holding the grasp angles and the sensors running, and return the first observation.
+        The plant clock keeps running through the settling: the observation is at t = settle_s."""
+        if seed is not None:
+            self._seed = seed
+        m, d, idx = self.model, self.data, self.index
+        q = place_grasp(m, d, idx, self.task)
+        d.xfrc_applied[idx.object_body] = self._preload
+        self._q_des[:] = q
+        self._dq_des[:] = 0.0
+        self._hold_q = None
+        self._apply_ctrl()
+        self._slip[:] = 0.0
+        self.sensors = SensorSuite.from_task(self.task, np.random.default_rng(self._seed))
+        self.flexure()
+        self._sample_sensors()
+        self.step(self.task.initial_grasp.settle_s)
+        return self.read()
+
+    def read(self) -> Observation:
+        """Encoders now, the newest delivered tactile and vision frames (each with its capture time)."""
+        d, idx = self.data, self.index
+        q, dq = d.qpos[idx.hand_qpos_adr], d.qvel[idx.hand_dof_adr]
+        if self.sensors is None:
+            raise RuntimeError("SimPlant.read() before reset()")
+        return self.sensors.observe(d.time, q, dq)
+
+    def write(self, command: Command) -> Command:
+        """Clamp the targets to the joint limits (shrunk by ``position_margin_rad``) and rates to
+        ``max_velocity_rad_s``; HOLD holds the last applied position with zero rate. Returns the
+        applied command with the interventions listed."""
+        q_des = np.asarray(command.q_des, dtype=float)
+        dq_des = np.asarray(command.dq_des, dtype=float)
+        nj = len(self.index.joint_names)
+        notes: list[str] = list(command.interventions)
+        if q_des.shape != (nj,) or dq_des.shape != (nj,):
+            raise ValueError(
+                f"command needs q_des and dq_des of shape ({nj},), got {q_des.shape}, {dq_des.shape}"
+            )
+        if command.mode is CommandMode.HOLD or not (
+            np.all(np.isfinite(q_des)) and np.all(np.isfinite(dq_des))
+        ):
+            if command.mode is not CommandMode.HOLD:
+                notes.append("non-finite command replaced by HOLD")
+            if self._hold_q is None:
+                self._hold_q = self._q_des.copy()
+            q_app, dq_app, mode = self._hold_q.copy(), np.zeros(nj), CommandMode.HOLD
+        else:
+            self._hold_q = None
+            q_app = np.minimum(np.maximum(q_des, self._q_lo), self._q_hi)
+            dq_app = np.minimum(np.maximum(dq_des, -self._dq_max), self._dq_max)
+            if not np.array_equal(q_app, q_des):
+                for k in np.flatnonzero(q_app != q_des):
+                    notes.append(
+                        f"{self.index.joint_names[k]}: q_des {q_des[k]:.4f} clamped to {q_app[k]:.4f}"
+                    )
+            if not np.array_equal(dq_app, dq_des):
+                for k in np.flatnonzero(dq_app != dq_des):
+                    notes.append(
+                        f"{self.index.joint_names[k]}: dq_des {dq_des[k]:.4f} clamped to {dq_app[k]:.4f}"
+                    )
+            mode = command.mode
+        self._q_des[:] = q_app
+        self._dq_des[:] = dq_app
+        self._apply_ctrl()
+        return Command(
+            t=command.t, q_des=q_app, dq_des=dq_app, mode=mode, seq=command.seq, interventions=notes
+        )
+
+    def step(self, duration_s: float) -> None:
+        """Integrate round(duration/timestep) physics steps (at least one)."""
+        m, d = self.model, self.data
+        n = max(1, round(duration_s / self._dt))
+        flex = self.flexure
+        slip = self._track_slip
+        sensors = self.sensors if self._use_sensors else None
+        for _ in range(n):
+            mujoco.mj_step(m, d)
+            flex()
+            if slip:
+                self._accumulate_slip()
+            if sensors is not None and d.time >= sensors.next_due_s:
+                self._sample_sensors()
+
+    def close(self) -> None:
+        """Nothing to release (the model lives in memory)."""
+        self.sensors = None
+
+    # ------------------------------------------------------------------------------------------------
+    # Internals
+
+    def _apply_ctrl(self) -> None:
+        # τ = kp(q_des − q) + kd(dq_des − dq) = kp(q_des + (kd/kp) dq_des − q) − kd dq.
+        self.data.ctrl[self._ctrl_adr] = self._q_des + self._kd_over_kp * self._dq_des
+
+    def _scan_contacts(self, d: mujoco.MjData) -> None:
+        """Fill ν_f and the contact flags from ``d``'s contact list (deepest dome–object contact)."""
+        idx = self.index
+        self._in_contact[:] = False
+        ncon = d.ncon
+        if ncon == 0:
+            return
+        con = d.contact
+        geom, dist, frame = con.geom, con.dist, con.frame
+        gf, go = idx.geom_finger, idx.geom_is_object
+        depth = np.full(idx.n_fingers, np.inf)
+        for c in range(ncon):
+            g1, g2 = geom[c]
+            i = gf[g1] if gf[g1] >= 0 else gf[g2]
+            if i < 0 or not (go[g1] or go[g2]) or dist[c] >= depth[i]:
+                continue
+            depth[i] = dist[c]
+            self._in_contact[i] = True
+            nrm = frame[c, :3]
+            # The contact normal points from geom1 to geom2; ν points from the dome into the object.
+            nu_w = nrm if gf[g1] >= 0 else -nrm
+            R_wf = d.xmat[idx.tip_body[i]].reshape(3, 3)
+            self._nu_f[i] = R_wf.T @ nu_w
+
+    def _update_T_af(self) -> None:
+        f = self.flexure
+        T = self._T_af
+        T0 = self.index.T_af0
+        T[:, :3, :3] = T0[:, :3, :3] @ f.R_f0f
+        T[:, :3, 3] = np.einsum("nij,nj->ni", T0[:, :3, :3], f.s_f0f) + T0[:, :3, 3]
+
+    def _sample_sensors(self) -> None:
+        if self.sensors is None or not self._use_sensors:
+            return
+        d, idx = self.data, self.index
+        self._scan_contacts(d)
+        self._update_T_af()
+        T = self._T_wo
+        T[:3, :3] = d.xmat[idx.object_body].reshape(3, 3)
+        T[:3, 3] = d.xpos[idx.object_body]
+        self.sensors.sample(d.time, self._T_af, self._nu_f, self._in_contact, T)
+
+    def _accumulate_slip(self) -> None:
+        """slip_i += ‖tangential relative velocity‖·dt at finger i's dome–object contacts.
+
+        The tangential rows of an elliptic-cone contact constraint are J·q̇ = the relative velocity of
+        the two surfaces at the contact point along the contact tangents, which MuJoCo has already
+        computed (``efc_vel``); summed over a finger's contact points (one for a smooth convex object).
+        """
+        d = self.data
+        ncon = d.ncon
+        if ncon == 0:
+            return
+        con = d.contact
+        pf, slip, dt = self._pair_finger, self._slip, self._dt
+        v = d.efc_vel
+        # A plain loop: a step has a handful of contacts, and numpy's per-call cost would dominate.
+        for (g1, g2), a in zip(con.geom.tolist(), con.efc_address.tolist(), strict=True):
+            i = pf[g1, g2]
+            if i >= 0 and a >= 0:
+                v1, v2 = v[a + 1], v[a + 2]
+                slip[i] += math.sqrt(v1 * v1 + v2 * v2) * dt
+
+    # ------------------------------------------------------------------------------------------------
+    # Ground truth and checks
+
+    def truth(self) -> SimTruth:
+        """Ground truth at the current state, recomputed consistently on a scratch copy of the data."""
+        m, idx = self.model, self.index
+        s = self._scratch
+        mujoco.mj_copyData(s, m, self.data)
+        mujoco.mj_forward(m, s)
+        n = idx.n_fingers
+        ob = idx.object_body
+        T_wo = _pose(s.xpos[ob], s.xmat[ob])
+        V = np.zeros(6)
+        V[:3] = s.cvel[ob, :3]
+        # spatial v = v(c) − ω × c, c the point cvel refers to
+        V[3:] = s.cvel[ob, 3:] - np.cross(V[:3], s.subtree_com[self._body_root[ob]])
+        T_wa = np.array([_pose(s.xpos[b], s.xmat[b]) for b in idx.anchor_body])
+        T_wf = np.array([_pose(s.xpos[b], s.xmat[b]) for b in idx.tip_body])
+        T_af = np.array([inv_pose(T_wa[i]) @ T_wf[i] for i in range(n)])
+        F_f0 = self.flexure.F_f0.copy()
+        F_flex_w = np.array([Ad(inv_pose(T_wa[i] @ idx.T_af0[i])).T @ F_f0[i] for i in range(n)])
+        point = np.full((n, 3), np.nan)
+        normal = np.full((n, 3), np.nan)
+        nu = np.full((n, 3), np.nan)
+        F_con_w = np.zeros((n, 6))
+        pen = np.zeros(n)
+        present = np.zeros(n, dtype=bool)
+        f6 = np.zeros(6)
+        for c in range(s.ncon):
+            con = s.contact[c]
+            g1, g2 = int(con.geom[0]), int(con.geom[1])
+            i = int(max(idx.geom_finger[g1], idx.geom_finger[g2]))
+            if i < 0 or not (idx.geom_is_object[g1] or idx.geom_is_object[g2]):
+                continue
+            mujoco.mj_contactForce(m, s, c, f6)
+            frame = con.frame.reshape(3, 3)
+            f_on_g2 = frame.T @ f6[:3]
+            f_obj = f_on_g2 if idx.geom_is_object[g2] else -f_on_g2
+            p = con.pos.copy()
+            F_con_w[i, :3] += np.cross(p, f_obj)
+            F_con_w[i, 3:] += f_obj
+            if not present[i] or -con.dist > pen[i]:
+                present[i] = True
+                pen[i] = max(0.0, -con.dist)
+                nrm = frame[0] if idx.geom_is_object[g1] else -frame[0]  # object outward
+                point[i], normal[i] = p, nrm
+                nu[i] = T_wf[i][:3, :3].T @ (-nrm)
+        F_con_a = np.array([Ad(T_wa[i]).T @ F_con_w[i] for i in range(n)])
+        return SimTruth(
+            t=float(s.time),
+            T_wo=T_wo,
+            V_wo=V,
+            env_q=self._env_q(s),
+            q=s.qpos[idx.hand_qpos_adr].copy(),
+            dq=s.qvel[idx.hand_dof_adr].copy(),
+            T_wa=T_wa,
+            T_wf=T_wf,
+            T_af=T_af,
+            F_flex_w=F_flex_w,
+            F_flex_f0=F_f0,
+            in_contact=present,
+            contact_point_w=point,
+            contact_normal_w=normal,
+            nu_f=nu,
+            F_con_w=F_con_w,
+            F_con_a=F_con_a,
+            penetration_m=pen,
+            slip_m=self._slip.copy(),
+        )
+
+    def _env_q(self, d: mujoco.MjData) -> np.ndarray:
+        a = self.index.object_qpos_adr
+        return d.qpos[a[0] : a[0] + 7].copy() if self.index.env_type == "free" else d.qpos[a].copy()
+
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo warnings raised since construction, by name (empty when there were none)."""
+        out = {}
+        for k, w in enumerate(self.data.warning):
+            if w.number > self._warnings0[k]:
+                out[mujoco.mjtWarning(k).name] = int(w.number - self._warnings0[k])
+        return out

@@ -1,0 +1,28 @@
+"""The cylinder task builds, grasps and steps: contacts hold the grip force, sensors deliver frames."""
+
+from pathlib import Path
+
+import numpy as np
+
+from qproll.config import load_task
+from qproll.plant import Command, Plant
+from sim.plant import SimPlant
+
+PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
+
+
+def test_cylinder_grasp_settles_at_the_grip_force():
+    task = load_task(PROBLEMS / "cylinder_spin.yaml")
+    plant = SimPlant(task)
+    assert isinstance(plant, Plant)
+    obs = plant.reset()
+    tr = plant.truth()
+    assert tr.in_contact.all()
+    f_n = -np.einsum("ij,ij->i", tr.F_con_w[:, 3:], tr.contact_normal_w)
+    # the IK aims at grip_force_n through the flexure + servo compliance; settling leaves it within 5 %
+    assert np.allclose(f_n, task.initial_grasp.grip_force_n, rtol=0.05), f_n
+    assert all(r.valid and r.in_contact for r in obs.tactile)
+    applied = plant.write(Command(t=plant.time, q_des=tr.q, dq_des=np.zeros_like(tr.q)))
+    assert applied.interventions == []
+    plant.step(0.1)
+    assert plant.warnings() == {}
