@@ -585,6 +585,7 @@ class HandDriver:
             return
         if isinstance(b, P.Ack):
             self._acks[(int(b.acked_type), b.acked_seq)] = b
+            self.hand_state = b.state
             return
         if h.session != self._hand_session:
             self.ep.reject("wrong_session")  # readings from before a reset, or from a stale hand process

@@ -1,8 +1,10 @@
 """Safety supervisor between the controller and the hand: pure logic, no sockets, the clock injected.
 
 Per command (``filter``): reject non-finite or wrongly shaped commands, clamp positions to the soft
-limits, then limit the applied command stream's velocity and acceleration. Per period (``tick``): the
-command watchdog TRACK → REPEAT (the last applied command, at most ``max_repeats`` times) → HOLD (rates
+limits, then limit the applied command stream's velocity and acceleration (a step in the desired
+position is followed at the limits and may overshoot it by about v_max²/(2·a_max), never past the soft
+limits: shaping the motion is the controller's job, bounding it is the supervisor's). Per period (``tick``): the
+command watchdog TRACK → REPEAT (the last applied command re-timed, at most ``max_repeats`` times) → HOLD (rates
 ramp to zero under the acceleration limit) → STOP, with a :class:`TerminationReason`. Per sensor update
 (``update_sensor_ages``): the stale-sensor policy (hold or stop). A latched e-stop that only
 :meth:`Supervisor.reset_estop` clears. :func:`shutdown_trajectory` plans the move to the safe posture.
@@ -372,18 +374,19 @@ class Supervisor:
         return self._commit(now, q, v, v.copy(), WireMode.HOLD, ivs, seq)
 
     def _repeat_output(self, now: float, ivs: list[Intervention]) -> SupervisorOutput:
-        # The last applied targets, unchanged (TriFinger's robot_interfaces repeats the action itself).
-        return self._commit(
-            now, self._q.copy(), np.zeros_like(self._v), self._dq.copy(), WireMode.TRACK, ivs, self._seq
-        )
+        # The last command again, re-timed: the same rate target, its position target advanced at the
+        # stream's rate. Freezing the position target instead would be an instant stop of the target,
+        # i.e. an unbounded deceleration demand on the servos; HOLD then ramps the rate down.
+        L = self.limits
+        dt = self._dt(now)
+        q = np.clip(self._q + self._v * dt, L.soft_min, L.soft_max)
+        return self._commit(now, q, (q - self._q) / dt, self._dq.copy(), WireMode.TRACK, ivs, self._seq)
 
     def _stop_output(self, now: float, ivs: list[Intervention]) -> SupervisorOutput:
         if not ivs:
-            ivs = [
-                Intervention(
-                    now, "stop", f"{self.state.value}: {self.reason.name.lower()} ({self.reason_text})"
-                )
-            ]
+            kind = "estop" if self._estop else "stop"
+            why = self.reason_text if self._estop else f"{self.reason.name.lower()}: {self.reason_text}"
+            ivs = [Intervention(now, kind, why)]
         return self._commit(
             now,
             self._q.copy(),

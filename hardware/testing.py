@@ -1,0 +1,53 @@
+"""Helpers for tests of the hardware package (and for anyone testing a controller against the emulator).
+
+Sample messages of every type, a sample command datagram, and key-file writing with the required mode.
+They live in the package (not in a conftest) because pytest runs with ``--import-mode=importlib``.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from hardware import protocol as P
+from hardware.states import HandState, TerminationReason, WireMode
+
+N = 9
+
+
+def sample_messages() -> list[P.Message]:
+    """One message of every type, with non-trivial contents."""
+    rng = np.random.default_rng(1)
+    return [
+        P.JointState(rng.normal(size=N), rng.normal(size=N), HandState.ACTIVE, TerminationReason.NONE, 41),
+        P.JointCommand(rng.normal(size=N), rng.normal(size=N), WireMode.TRACK),
+        P.JointCommand(rng.normal(size=N), np.zeros(N), WireMode.STOP, TerminationReason.COMMAND_TIMEOUT),
+        P.TactileFrame(2, True, True, np.eye(4), np.array([0.0, 0.6, 0.8]), rng.normal(size=6)),
+        P.ObjectPose(True, np.eye(4)),
+        P.Heartbeat(P.Role.HAND, HandState.ESTOP, TerminationReason.ESTOP),
+        P.EStop(P.EStopAction.TRIGGER),
+        P.Control(P.ControlAction.RESET, 12345),
+        P.HandInfo(
+            tuple(f"j{i}" for i in range(N)), 3, 1000.0, -np.ones(N), np.ones(N), np.zeros(N), HandState.IDLE
+        ),
+        P.Ack(P.MsgType.CONTROL, int(P.ControlAction.ACTIVATE), P.AckResult.OK, HandState.ACTIVE, 7, 99),
+    ]
+
+
+def command_packet(key: bytes | None = None, seq: int = 1) -> bytes:
+    return P.encode(
+        P.JointCommand(np.linspace(-0.5, 0.5, N), np.zeros(N)), session=5, seq=seq, t_capture=1.0, key=key
+    )
+
+
+def write_key(path: Path, key: bytes) -> Path:
+    path.write_bytes(key)
+    os.chmod(path, 0o600)
+    return path
+
+
+def new_key_file(path: Path) -> Path:
+    """A fresh random 64-byte (hex) key at ``path``, mode 600."""
+    return write_key(path, os.urandom(32).hex().encode())
