@@ -20,10 +20,12 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
     ValidationError,
     field_validator,
     model_validator,
 )
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
 from qproll.errors import QprollError
 
@@ -116,9 +118,7 @@ class StiffnessConfig(Strict):
             raise ValueError("stiffness matrix is not symmetric")
         w = np.linalg.eigvalsh(K)
         if w.min() <= 0.0:
-            raise ValueError(
-                f"stiffness is not positive definite (eigenvalues {np.round(w, 6).tolist()})"
-            )
+            raise ValueError(f"stiffness is not positive definite (eigenvalues {np.round(w, 6).tolist()})")
         return self
 
     def K(self) -> np.ndarray:
@@ -249,9 +249,7 @@ class BoxShape(Strict):
     edge_radius_m: PositiveFloat = 0.005
 
 
-Shape = Annotated[
-    CylinderShape | SphereShape | EllipsoidShape | BoxShape, Field(discriminator="type")
-]
+Shape = Annotated[CylinderShape | SphereShape | EllipsoidShape | BoxShape, Field(discriminator="type")]
 
 
 class EnvironmentConfig(Strict):
@@ -428,12 +426,41 @@ class NormalForceConfig(Strict):
         return self
 
 
+# Solver names qproll knows: its own persistent back ends and qpsolvers' names (whether one is installed
+# is checked by ``qproll validate``, not here).
+KNOWN_SOLVERS = (
+    "daqp",
+    "proxqp",
+    "osqp",
+    "quadprog",
+    "piqp",
+    "clarabel",
+    "cvxopt",
+    "ecos",
+    "gurobi",
+    "highs",
+    "hpipm",
+    "mosek",
+    "qpalm",
+    "qpoases",
+    "qpswift",
+    "scs",
+)
+
+
 class SolverConfig(Strict):
-    """QP solver by name (daqp, proxqp, osqp, or any qpsolvers name) and its tolerance."""
+    """QP solver by name (one of :data:`KNOWN_SOLVERS`) and its tolerance."""
 
     name: str = "daqp"
     tolerance: PositiveFloat = 1e-7
     time_limit_s: PositiveFloat = 0.002
+
+    @field_validator("name")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in KNOWN_SOLVERS:
+            raise ValueError(f"unknown QP solver {v!r}; expected one of {', '.join(KNOWN_SOLVERS)}")
+        return v
 
 
 class ControllerConfig(Strict):
@@ -507,7 +534,12 @@ class PlantConfig(Strict):
 
 
 class LoopConfig(Strict):
+    """The control loop: its rate, the run's length (default: the motion's duration) and how long a finger
+    may be out of contact before the run stops with "grasp lost"."""
+
     rate_hz: PositiveFloat = 500.0
+    duration_s: PositiveFloat | None = None
+    grasp_loss_timeout_s: PositiveFloat = 0.05
 
 
 class SuccessConfig(Strict):
@@ -536,18 +568,75 @@ class TaskConfig(Strict):
     success: SuccessConfig = Field(default_factory=SuccessConfig)
     # Directory of the task file, for resolving relative paths (not a YAML key).
     _base_dir: Path = Path()
+    # The file and its key-path → line index, for errors found after parsing (see :meth:`error`).
+    _file: str = "<string>"
+    _lines: dict = PrivateAttr(default_factory=dict)
 
     @model_validator(mode="after")
     def _cross(self) -> TaskConfig:
+        problems: list[tuple[tuple[str | int, ...], str, Any]] = []
         names = {f.name for f in self.hand.fingers}
-        for c in self.initial_grasp.contacts or []:
+        shape = self.object.shape
+        seen: set[str] = set()
+        for i, c in enumerate(self.initial_grasp.contacts or []):
+            loc = ("initial_grasp", "contacts", i)
             if c.finger not in names:
-                raise ValueError(f"initial_grasp names unknown finger {c.finger!r}")
+                problems.append(((*loc, "finger"), f"unknown finger; the hand has {sorted(names)}", c.finger))
+            elif c.finger in seen:
+                problems.append(((*loc, "finger"), "this finger already has a contact", c.finger))
+            seen.add(c.finger)
+            if isinstance(shape, CylinderShape):
+                band = shape.usable_half_length_m or shape.half_length_m
+                if c.azimuth_rad is None:
+                    problems.append((loc, "a contact on a cylinder needs azimuth_rad", None))
+                if abs(c.height_m) > band:
+                    problems.append(
+                        ((*loc, "height_m"), f"outside the cylinder's usable band |z| ≤ {band} m", c.height_m)
+                    )
+            elif c.direction is None:
+                problems.append((loc, f"a contact on a {shape.type} needs a direction (unit vector)", None))
+        if self.initial_grasp.contacts is not None:
+            missing = sorted(names - seen)
+            if missing:
+                problems.append(
+                    (("initial_grasp", "contacts"), f"no contact given for finger(s) {missing}", None)
+                )
+        jointed = self.object.environment.type in ("hinge", "screw")
+        for i, w in enumerate(self.motion.waypoints or []):
+            loc = ("motion", "waypoints", i)
+            if w.angle_rad is not None and w.rotation_rad is not None:
+                problems.append((loc, "give angle_rad or rotation_rad, not both", None))
+            if w.angle_rad is not None and not jointed:
+                problems.append(
+                    (
+                        (*loc, "angle_rad"),
+                        "angle_rad needs a hinge or screw environment "
+                        f"(object.environment.type is {self.object.environment.type!r}); use rotation_rad",
+                        w.angle_rad,
+                    )
+                )
+        if problems:
+            raise ValidationError.from_exception_data(
+                "TaskConfig",
+                [
+                    InitErrorDetails(type=PydanticCustomError("value_error", msg), loc=loc, input=value)
+                    for loc, msg, value in problems
+                ],
+            )
         return self
 
     def model_path(self) -> Path:
         """Absolute path of the hand model file."""
         return (self._base_dir / self.hand.model_file).resolve()
+
+    def run_duration_s(self) -> float:
+        """How long ``qproll run`` runs the loop [s]: ``loop.duration_s``, else the motion's duration."""
+        return self.loop.duration_s if self.loop.duration_s is not None else self.motion.duration_s()
+
+    def error(self, path: tuple[str | int, ...], message: str) -> ConfigError:
+        """A :class:`ConfigError` about key ``path`` (e.g. ``("initial_grasp", "contacts", 0)``) found
+        after parsing, located in the task's file and line."""
+        return ConfigError(self._file, [(_path_str(path), _locate(self._lines, path), message)])
 
 
 # --------------------------------------------------------------------------------------------------
@@ -583,6 +672,22 @@ def _line_index(node: yaml.Node, path: tuple = (), out: dict | None = None) -> d
     return out
 
 
+def _duplicate_keys(node: yaml.Node, path: tuple = ()) -> list[tuple[tuple, int]]:
+    """Keys given twice in one mapping (YAML loaders silently keep the last one), with their lines."""
+    out: list[tuple[tuple, int]] = []
+    if isinstance(node, yaml.MappingNode):
+        seen: set = set()
+        for k, v in node.value:
+            if k.value in seen and k.value != "<<":
+                out.append(((*path, k.value), k.start_mark.line + 1))
+            seen.add(k.value)
+            out += _duplicate_keys(v, (*path, k.value))
+    elif isinstance(node, yaml.SequenceNode):
+        for i, v in enumerate(node.value):
+            out += _duplicate_keys(v, (*path, i))
+    return out
+
+
 def _locate(lines: dict, loc: tuple) -> int | None:
     # Walk back to the deepest prefix the YAML has (a missing key is reported at its parent).
     loc = tuple(x for x in loc if not (isinstance(x, str) and x in _UNION_TAGS))
@@ -615,10 +720,17 @@ def parse_task(text: str, file: str = "<string>", base_dir: Path | None = None) 
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         line = mark.line + 1 if mark is not None else None
-        raise ConfigError(file, [("", line, f"malformed YAML: {e}")]) from None
+        what = " ".join(
+            str(x) for x in (getattr(e, "context", None), getattr(e, "problem", None)) if x
+        ) or str(e)
+        where = f" (column {mark.column + 1})" if mark is not None else ""
+        raise ConfigError(file, [("", line, f"malformed YAML: {what}{where}")]) from None
     if not isinstance(data, dict):
         raise ConfigError(file, [("", 1, "expected a mapping of task sections at the top level")])
     lines = _line_index(node) if node is not None else {}
+    dups = _duplicate_keys(node) if node is not None else []
+    if dups:
+        raise ConfigError(file, [(_path_str(p), line, "duplicate key (given twice)") for p, line in dups])
     try:
         task = TaskConfig.model_validate(data)
     except ValidationError as e:
@@ -633,6 +745,8 @@ def parse_task(text: str, file: str = "<string>", base_dir: Path | None = None) 
             problems.append((_path_str(loc), _locate(lines, loc), msg))
         raise ConfigError(file, problems) from None
     task._base_dir = base_dir if base_dir is not None else Path()
+    task._file = file
+    task._lines = lines
     return task
 
 
@@ -645,13 +759,223 @@ def load_task(path: str | Path) -> TaskConfig:
         raise ConfigError(str(p), [("", None, f"cannot read the task file: {e.strerror}")]) from None
     task = parse_task(text, str(p), p.parent.resolve())
     if not task.model_path().is_file():
-        line = _locate(_line_index(yaml.compose(text)), ("hand", "model_file"))
-        raise ConfigError(
-            str(p), [("hand.model_file", line, f"model file not found: {task.model_path()}")]
-        )
+        raise task.error(("hand", "model_file"), f"model file not found: {task.model_path()}")
     return task
 
 
-def dump_task(task: TaskConfig) -> str:
-    """The resolved task as YAML (every default filled in), for a run folder."""
-    return yaml.safe_dump(task.model_dump(mode="json"), sort_keys=False)
+def dump_task(task: TaskConfig, absolute_paths: bool = False) -> str:
+    """The resolved task as YAML (every default filled in), for a run folder. With ``absolute_paths`` the
+    hand model file is written as an absolute path, so the copy loads from any folder."""
+    data = task.model_dump(mode="json")
+    if absolute_paths:
+        data["hand"]["model_file"] = str(task.model_path())
+    return yaml.safe_dump(data, sort_keys=False, allow_unicode=True)
+
+
+# --------------------------------------------------------------------------------------------------
+# Checks beyond the schema (used by ``qproll validate`` and ``qproll run``)
+
+# Python module of each solver qproll drives directly; any other name is looked up in qpsolvers.
+_SOLVER_MODULES = {
+    "daqp": "daqp",
+    "proxqp": "proxsuite",
+    "osqp": "osqp",
+    "quadprog": "quadprog",
+    "piqp": "piqp",
+    "clarabel": "clarabel",
+}
+# A dome centre may start this far outside the surface (the plant closes the gap while settling) [m].
+GRASP_GAP_TOLERANCE_M = 0.002
+# Inverse kinematics for contact targets: position tolerance [m].
+GRASP_IK_TOLERANCE_M = 0.001
+
+
+def solver_installed(name: str) -> bool:
+    """Whether the QP solver ``name`` can be imported (without importing it)."""
+    import importlib.util
+
+    module = _SOLVER_MODULES.get(name)
+    if module is not None:
+        return importlib.util.find_spec(module) is not None
+    import qpsolvers
+
+    return name in qpsolvers.available_solvers
+
+
+def object_sdf(shape: Any, c_o: np.ndarray) -> float:
+    """Signed distance [m] from the point ``c_o`` (object frame) to the object's surface, > 0 outside.
+
+    Exact for cylinders (lateral surface, infinite), spheres and rounded boxes; for ellipsoids the distance
+    to the closest point (qproll.surfaces).
+    """
+    if isinstance(shape, CylinderShape):
+        return math.hypot(c_o[0], c_o[1]) - shape.radius_m
+    if isinstance(shape, SphereShape):
+        return float(np.linalg.norm(c_o)) - shape.radius_m
+    if isinstance(shape, BoxShape):
+        e = shape.edge_radius_m
+        d = np.abs(c_o) - (np.array(shape.half_sizes_m) - e)
+        return float(np.linalg.norm(np.maximum(d, 0.0)) + min(d.max(), 0.0)) - e
+    from qproll.surfaces import Ellipsoid
+
+    q = Ellipsoid(np.array(shape.semi_axes_m)).closest_point(c_o)
+    inside = float(np.sum((c_o / np.array(shape.semi_axes_m)) ** 2)) < 1.0
+    return -float(np.linalg.norm(c_o - q)) if inside else float(np.linalg.norm(c_o - q))
+
+
+def contact_target(shape: Any, contact: GraspContactConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The initial contact point and the object's outward normal there, in object coordinates [m, -].
+
+    Cylinder: at ``azimuth_rad`` about z and ``height_m`` along z. Other shapes: where the ray from the
+    centre along ``direction`` leaves the surface (for a box, on the face it leaves through).
+    """
+    if isinstance(shape, CylinderShape):
+        a = float(contact.azimuth_rad or 0.0)
+        n = np.array([math.cos(a), math.sin(a), 0.0])
+        return np.array([shape.radius_m * n[0], shape.radius_m * n[1], contact.height_m]), n
+    d = np.array(contact.direction, dtype=float)
+    d /= np.linalg.norm(d)
+    if isinstance(shape, SphereShape):
+        return shape.radius_m * d, d
+    if isinstance(shape, EllipsoidShape):
+        a = np.array(shape.semi_axes_m)
+        p = d / math.sqrt(float(np.sum((d / a) ** 2)))
+        n = p / a**2
+        return p, n / np.linalg.norm(n)
+    h = np.array(shape.half_sizes_m)
+    with np.errstate(divide="ignore"):
+        s = np.where(np.abs(d) > 1e-12, h / np.abs(d), np.inf)
+    k = int(np.argmin(s))
+    n = np.zeros(3)
+    n[k] = math.copysign(1.0, d[k])
+    return s[k] * d, n
+
+
+def check_initial_grasp(task: TaskConfig) -> np.ndarray:
+    """Check with the hand kinematics that the fingers reach the object at the start; returns q₀ [rad].
+
+    * ``joint_angles_rad``: one angle per model joint, inside the joint limits, and each dome centre within
+      [−flexure range, +GRASP_GAP_TOLERANCE_M] of touching the object (signed distance minus r).
+    * ``contacts``: damped least-squares inverse kinematics inside the joint limits puts each dome centre
+      at p + (r − δ)n (δ = grip_force_n / normal stiffness, the flexure's pre-compression) to
+      GRASP_IK_TOLERANCE_M, with the contact on the sensing cap: angle(ν, dome axis) ≤ cap half-angle.
+
+    Raises :class:`ConfigError` at the offending key.
+    """
+    from qproll.errors import InvalidInputError
+    from qproll.kinematics import HandKinematics
+
+    fingers = task.hand.fingers
+    try:
+        kin = HandKinematics.from_task(task)
+    except InvalidInputError as e:
+        for i, f in enumerate(fingers):
+            if repr(f.anchor_body) in str(e):
+                raise task.error(("hand", "fingers", i, "anchor_body"), str(e)) from None
+        raise task.error(("hand", "model_file"), f"cannot load the hand model: {e}") from None
+    T_wo = task.object.pose.matrix()
+    R_wo, p_wo = T_wo[:3, :3], T_wo[:3, 3]
+    lo, hi = kin.position_limits()
+    grasp = task.initial_grasp
+    if grasp.joint_angles_rad is not None:
+        q = np.array(grasp.joint_angles_rad, dtype=float)
+        loc = ("initial_grasp", "joint_angles_rad")
+        if q.shape != (kin.nq,):
+            raise task.error(loc, f"expected {kin.nq} angles (joints {list(kin.joint_names)}), got {q.size}")
+        bad = np.flatnonzero((q < lo) | (q > hi))
+        if bad.size:
+            j = int(bad[0])
+            raise task.error(
+                (*loc, j), f"joint {kin.joint_names[j]} = {q[j]} rad is outside its limits [{lo[j]}, {hi[j]}]"
+            )
+        kin.update(q)
+        for i, f in enumerate(fingers):
+            c_o = R_wo.T @ (kin.T_wf0[i, :3, 3] - p_wo)
+            gap = object_sdf(task.object.shape, c_o) - f.fingertip.radius_m
+            if not -f.flexure.max_translation_m <= gap <= GRASP_GAP_TOLERANCE_M:
+                raise task.error(
+                    loc,
+                    f"finger {f.name!r} does not touch the object at these joint angles: its dome is "
+                    f"{gap * 1e3:+.1f} mm from the surface (allowed {-f.flexure.max_translation_m * 1e3:.1f} "
+                    f"to {GRASP_GAP_TOLERANCE_M * 1e3:.1f} mm)",
+                )
+        return q
+    # Contact targets: per finger, the dome centre (the {f0} origin at rest) must reach c*.
+    by_name = {c.finger: (k, c) for k, c in enumerate(grasp.contacts or [])}
+    targets, normals = np.zeros((len(fingers), 3)), np.zeros((len(fingers), 3))
+    for i, f in enumerate(fingers):
+        _, c = by_name[f.name]
+        p_o, n_o = contact_target(task.object.shape, c)
+        n_w = R_wo @ n_o
+        k_n = float(np.mean(f.flexure.stiffness.K()[3:, 3:].diagonal()))
+        delta = min(grasp.grip_force_n / k_n, 0.5 * f.flexure.max_translation_m)
+        targets[i] = R_wo @ p_o + p_wo + (f.fingertip.radius_m - delta) * n_w
+        normals[i] = n_w
+    q = _solve_ik(kin, targets, lo, hi)
+    kin.update(q)
+    for i, f in enumerate(fingers):
+        k, c = by_name[f.name]
+        loc = ("initial_grasp", "contacts", k)
+        miss = float(np.linalg.norm(kin.T_wf0[i, :3, 3] - targets[i]))
+        if miss > GRASP_IK_TOLERANCE_M:
+            raise task.error(
+                loc,
+                f"finger {f.name!r} cannot reach its initial contact within its joint limits: the closest "
+                f"dome-centre position is {miss * 1e3:.1f} mm from the target",
+            )
+        nu_f0 = -(kin.T_wf0[i, :3, :3].T @ normals[i])
+        angle = math.acos(max(-1.0, min(1.0, float(nu_f0 @ np.array(f.fingertip.dome_axis)))))
+        if angle > f.fingertip.cap_half_angle_rad:
+            raise task.error(
+                loc,
+                f"finger {f.name!r} reaches its initial contact, but off its sensing cap: the contact is "
+                f"{angle:.2f} rad from the dome axis (cap half-angle {f.fingertip.cap_half_angle_rad} rad)",
+            )
+    return q
+
+
+def _solve_ik(
+    kin: Any,
+    targets: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    iters: int = 300,
+    damping: float = 1e-2,
+    max_step_rad: float = 0.1,
+) -> np.ndarray:
+    """Joint angles inside [lo, hi] that put each {f0} origin at ``targets`` (n×3) [m], by damped least
+    squares from a few starts; returns the best found (the caller checks the residual).
+
+    The {f0} origin c moves at ċ = v + ω × c = (J_v − [c] J_ω) θ̇ for the anchor's spatial twist (ω, v).
+    """
+    n = kin.n_fingers
+    finite_lo = np.where(np.isfinite(lo), lo, -np.pi)
+    finite_hi = np.where(np.isfinite(hi), hi, np.pi)
+    best_q, best_err = None, math.inf
+    for s in (0.5, 0.3, 0.7):
+        q = (
+            np.clip(finite_lo + s * (finite_hi - finite_lo), lo, hi)
+            if s != 0.5
+            else np.clip(np.zeros(kin.nq), lo, hi)
+        )
+        for _ in range(iters):
+            kin.update(q)
+            e = (targets - kin.T_wf0[:, :3, 3]).reshape(-1)
+            err = float(np.abs(e).max())
+            if err < 1e-7:
+                break
+            Jc = np.zeros((3 * n, kin.nq))
+            for i in range(n):
+                c = kin.T_wf0[i, :3, 3]
+                J = kin.J[6 * i : 6 * i + 6]
+                Jc[3 * i : 3 * i + 3] = J[3:] - np.cross(c[:, None], J[:3], axis=0)
+            dq = Jc.T @ np.linalg.solve(Jc @ Jc.T + damping**2 * np.eye(3 * n), e)
+            # Steps are capped: far from the target the linearisation is poor and a full step overshoots.
+            q = np.clip(q + dq * min(1.0, max_step_rad / max(float(np.abs(dq).max()), 1e-300)), lo, hi)
+        kin.update(q)
+        err = float(np.linalg.norm((targets - kin.T_wf0[:, :3, 3]), axis=1).max())
+        if err < best_err:
+            best_q, best_err = q.copy(), err
+        if err < GRASP_IK_TOLERANCE_M:
+            break
+    return best_q

@@ -1,0 +1,495 @@
+"""The ``qproll`` command: validate tasks, run them closed loop, plot runs, check the plant model, benchmark.
+
+Exit codes: 0 success; 1 the run executed but did not meet its success criteria (or an internal error);
+2 bad input (malformed or invalid task file, missing model file, unknown solver, unreachable grasp, a back
+end that is not installed); 130 interrupted by Ctrl-C (after the run folder was written).
+
+Back ends that live in ``sim`` and ``hardware`` (or in separate qproll modules) are imported inside the
+command functions, so ``qproll validate`` works without them and the dependency arrows stay one-way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import importlib
+import json
+import math
+import sys
+import traceback
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qproll.config import ConfigError, TaskConfig, dump_task, load_task
+from qproll.errors import QprollError
+
+EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class CliError(QprollError):
+    """A problem with the command's input, reported as one paragraph with exit code 2."""
+
+
+class BackendMissing(CliError):
+    """A subcommand's back end (in sim, hardware or another qproll module) is not available."""
+
+
+def _backend(module: str, attr: str, what: str) -> Any:
+    """``module.attr``, or :class:`BackendMissing` saying which back end is missing."""
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        if e.name is not None and (module == e.name or module.startswith(e.name + ".")):
+            raise BackendMissing(
+                f"{what} needs {module}.{attr}, which is not part of this installation yet "
+                f"(module {e.name!r} not found)."
+            ) from None
+        raise
+    try:
+        return getattr(mod, attr)
+    except AttributeError:
+        raise BackendMissing(f"{what} needs {module}.{attr}; {module} has no {attr!r}.") from None
+
+
+# --------------------------------------------------------------------------------------------------
+# validate
+
+
+def check_task(task: TaskConfig, kinematics: bool = True) -> None:
+    """Checks beyond the schema, raising :class:`ConfigError` located in the task file: the solver is
+    installed, the ``plant.hardware`` section is valid (``hardware.config.HardwareConfig``), and the hand
+    model loads and reaches the initial grasp (:func:`qproll.config.check_initial_grasp`)."""
+    from qproll.config import check_initial_grasp, solver_installed
+
+    name = task.controller.solver.name
+    if not solver_installed(name):
+        raise task.error(("controller", "solver", "name"), f"QP solver {name!r} is not installed")
+    if task.plant.kind == "hardware" or task.plant.hardware:
+        _check_hardware_section(task)
+    if kinematics:
+        check_initial_grasp(task)
+
+
+def _check_hardware_section(task: TaskConfig) -> None:
+    from pydantic import ValidationError
+
+    HardwareConfig = _backend("hardware.config", "HardwareConfig", "the plant.hardware section")
+    try:
+        HardwareConfig.model_validate(task.plant.hardware)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = ("plant", "hardware", *err["loc"])
+        msg = (
+            "unknown key (not part of the hardware schema)"
+            if err["type"] == "extra_forbidden"
+            else err["msg"]
+        )
+        raise task.error(loc, msg) from None
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    failed = 0
+    for path in args.tasks:
+        try:
+            task = load_task(path)
+            check_task(task, kinematics=not args.schema_only)
+        except ConfigError as e:
+            print(str(e), file=sys.stderr)
+            failed += 1
+            continue
+        env = task.object.environment.type
+        print(
+            f"ok  {path}: task {task.name!r}, {len(task.hand.fingers)} fingers, {task.object.shape.type} on "
+            f"a {env} joint, {task.run_duration_s():g} s at {task.loop.rate_hz:g} Hz, "
+            f"controller {task.controller.kind} ({task.controller.solver.name})"
+        )
+    return EXIT_INPUT if failed else EXIT_OK
+
+
+# --------------------------------------------------------------------------------------------------
+# run
+
+
+def _apply_overrides(task: TaskConfig, args: argparse.Namespace) -> TaskConfig:
+    """Command-line overrides, validated like the file (the resolved task in the run folder has them)."""
+    from pydantic import ValidationError
+
+    try:
+        if args.plant is not None:
+            task.plant.kind = args.plant
+        if args.seed is not None:
+            task.plant.seed = args.seed
+        if args.duration is not None:
+            task.loop.duration_s = args.duration
+        if args.controller is not None:
+            task.controller.kind = args.controller
+        if args.solver is not None:
+            task.controller.solver.name = args.solver
+    except ValidationError as e:
+        err = e.errors()[0]
+        raise CliError(f"invalid command-line override: {err['msg']} (got {err.get('input')!r})") from None
+    return task
+
+
+def default_run_dir(task: TaskConfig, root: Path = Path("runs")) -> Path:
+    """``runs/<UTC timestamp>_<task name>``, made unique with a counter."""
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    base = root / f"{stamp}_{task.name}"
+    out, k = base, 1
+    while out.exists():
+        out, k = Path(f"{base}-{k}"), k + 1
+    return out
+
+
+class ProgressBar:
+    """One status line on stderr: progress, simulated time, real-time factor, last QP status.
+
+    On a terminal the line is redrawn in place; otherwise only the final line is printed.
+    """
+
+    def __init__(self, label: str, stream: Any = sys.stderr, enabled: bool = True):
+        self.label, self.stream, self.enabled = label, stream, enabled
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+
+    def __call__(self, k: int, n: int, t_s: float, wall_s: float, status: str) -> None:
+        if not self.enabled:
+            return
+        frac = k / n if n else 1.0
+        width = 24
+        done = round(frac * width)
+        rtf = t_s / wall_s if wall_s > 0 else math.inf
+        line = (
+            f"{self.label} [{'#' * done}{'.' * (width - done)}] {100 * frac:3.0f}%  "
+            f"t {t_s:6.2f} s  RTF {rtf:5.2f}x  QP {status or '-'}"
+        )
+        if self.tty:
+            self.stream.write("\r" + line + ("\n" if k >= n else ""))
+            self.stream.flush()
+        elif k >= n or k == 0:
+            self.stream.write(line + "\n")
+
+
+def execute_run(
+    task: TaskConfig,
+    plant: Any,
+    controller: Any,
+    reference: Callable[[float], tuple[np.ndarray, np.ndarray]],
+    out_dir: Path,
+    progress: Any = None,
+    plots: bool = True,
+) -> dict[str, Any]:
+    """Run the loop on a reset plant and controller and write the run folder; returns the summary.
+
+    The folder gets ``task.yaml`` (the resolved task) before the loop starts, then ``log.npz``,
+    ``summary.json`` and (unless ``plots`` is false) ``plots/*.png`` whatever way the run ended.
+    """
+    from qproll.loop import run_loop
+    from qproll.runlog import RunLog, RunMeta, summarize, write_summary
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "task.yaml").write_text(dump_task(task, absolute_paths=True))
+    rate = task.loop.rate_hz
+    n_ticks = max(1, round(task.run_duration_s() * rate))
+    log = RunLog.for_task(task, n_ticks, list(plant.joint_names))
+    result = run_loop(plant, controller, reference, log, task, n_ticks, progress=progress)
+    arrays = log.save(out_dir / "log.npz", dt_s=1.0 / rate)
+    meta = RunMeta(
+        task=task.name,
+        controller=task.controller.kind,
+        solver=task.controller.solver.name,
+        plant=task.plant.kind,
+        seed=task.plant.seed,
+        rate_hz=rate,
+        end_reason=result.end_reason.value,
+        message=result.message,
+        wall_time_s=result.wall_time_s,
+    )
+    summary = summarize(arrays, meta, task.success)
+    write_summary(out_dir / "summary.json", summary)
+    if plots and summary["ticks"] > 1:
+        from qproll.plots import plot_run
+
+        plot_run(out_dir)
+    if result.error is not None:
+        summary["_error"] = result.error
+    return summary
+
+
+def _make_plant(task: TaskConfig) -> Any:
+    """The task's plant: ``sim.plant.SimPlant`` or ``hardware.driver.HandDriver`` (imported here)."""
+    if task.plant.kind == "sim":
+        SimPlant = _backend("sim.plant", "SimPlant", "the simulated plant (--plant sim)")
+        return SimPlant(task, seed=task.plant.seed)
+    HandDriver = _backend("hardware.driver", "HandDriver", "the hardware plant (--plant hardware)")
+    return HandDriver(task.plant.hardware)
+
+
+def _make_controller(task: TaskConfig, joint_names: Sequence[str]) -> Any:
+    """``qproll.controller.make_controller`` with the hand kinematics in the plant's joint order."""
+    from qproll.kinematics import HandKinematics
+
+    make_controller = _backend(
+        "qproll.controller", "make_controller", f"the {task.controller.kind!r} controller"
+    )
+    return make_controller(task, HandKinematics.from_task(task, joint_names=list(joint_names)))
+
+
+def make_reference(task: TaskConfig, T_wo0: np.ndarray) -> Callable[[float], tuple[np.ndarray, np.ndarray]]:
+    """The desired object motion (``qproll.trajectory.DesiredMotion``) from the start pose ``T_wo0``."""
+    from qproll.grasp import EnvironmentJoint
+    from qproll.trajectory import DesiredMotion
+
+    env = task.object.environment
+    joint_axis = None
+    if env.type in ("hinge", "screw"):
+        joint = EnvironmentJoint(env.type, np.array(env.axis), np.array(env.point_m), env.pitch_m_per_rad)
+        joint_axis = joint.S[:, 0]
+    return DesiredMotion(task.motion, T_wo0, joint_axis).sample
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    task = _apply_overrides(load_task(args.task), args)
+    check_task(task)
+    out_dir = Path(args.out) if args.out else default_run_dir(task)
+    plant = _make_plant(task)
+    try:
+        obs = plant.reset(seed=task.plant.seed)
+        controller = _make_controller(task, plant.joint_names)
+        if args.record_qp:
+            record = getattr(controller, "record_qp", None)
+            if record is None:
+                raise BackendMissing(
+                    "--record-qp needs the controller's record_qp hook, which it does not have."
+                )
+            record(Path(args.record_qp))
+        controller.reset(obs)
+        truth = getattr(plant, "truth", None)
+        T_wo0 = truth().T_wo if truth is not None else obs.object.T_wo
+        reference = make_reference(task, np.array(T_wo0))
+        bar = ProgressBar(task.name, enabled=not args.quiet)
+        summary = execute_run(
+            task, plant, controller, reference, out_dir, progress=bar, plots=not args.no_plots
+        )
+    finally:
+        plant.close()
+    error = summary.pop("_error", None)
+    _print_summary(summary, out_dir, args.quiet)
+    if error is not None:
+        if args.debug:
+            traceback.print_exception(error)
+        if isinstance(error, QprollError):
+            raise CliError(f"the run stopped: {summary['message']} (run folder: {out_dir})")
+        print(f"qproll run: the run stopped on an internal error: {summary['message']}", file=sys.stderr)
+        return EXIT_FAILED
+    if summary["end_reason"] == "interrupted":
+        return EXIT_INTERRUPTED
+    return EXIT_OK if summary["success"] else EXIT_FAILED
+
+
+def _fmt(x: Any, scale: float = 1.0, digits: int = 3) -> str:
+    return "n/a" if x is None else f"{x * scale:.{digits}g}"
+
+
+def _print_summary(s: dict[str, Any], out_dir: Path, quiet: bool) -> None:
+    lines = [
+        f"run folder: {out_dir}",
+        f"{'SUCCESS' if s['success'] else 'FAILED'}: {s['ticks']} ticks, {s['duration_s']:.3f} s "
+        f"({s['end_reason']}), grasp maintained: {s['grasp_maintained']}",
+        f"tracking RMS {_fmt(s['tracking_rms_rad'])} rad / {_fmt(s['tracking_rms_m'], 1e3)} mm, final error "
+        f"{_fmt(s['final_error_rad'])} rad / {_fmt(s['final_error_m'], 1e3)} mm",
+        f"min normal force {_fmt(s['min_normal_force_n'])} N, max slip {_fmt(s['max_slip_m'], 1e3)} mm, "
+        f"max cap angle {_fmt(s['max_cap_angle_rad'])} rad",
+        f"tick time median {_fmt(s['tick_time_us']['median'])} us, p99 {_fmt(s['tick_time_us']['p99'])} us, "
+        f"deadline misses {s['deadline_misses']}, real-time factor {_fmt(s['real_time_factor'])}",
+        f"QP status: {', '.join(f'{k} {v}' for k, v in s['qp_status_counts'].items())}",
+    ]
+    for f in s["failures"]:
+        lines.append(f"  - {f}")
+    if not quiet or not s["success"]:
+        print("\n".join(lines))
+
+
+# --------------------------------------------------------------------------------------------------
+# plot, check-model, bench, emulate
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from qproll.plots import plot_run
+
+    run_dir = Path(args.run_dir)
+    if not (run_dir / "log.npz").is_file():
+        raise CliError(f"{run_dir} is not a run folder (no log.npz in it).")
+    for p in plot_run(run_dir):
+        print(p)
+    return EXIT_OK
+
+
+def _write_json(path: str | None, data: Any) -> None:
+    if path:
+        Path(path).write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    if hasattr(x, "__dict__"):
+        return vars(x)
+    return str(x)
+
+
+def _as_dict(report: Any) -> Any:
+    if hasattr(report, "to_dict"):
+        return report.to_dict()
+    if hasattr(report, "__dataclass_fields__"):
+        import dataclasses
+
+        return dataclasses.asdict(report)
+    return report
+
+
+def cmd_check_model(args: argparse.Namespace) -> int:
+    task = load_task(args.task)
+    check_task(task, kinematics=False)
+    check_model = _backend("sim.validate", "check_model", "qproll check-model")
+    report = _as_dict(check_model(task))
+    print(json.dumps(report, indent=2, default=_jsonable))
+    _write_json(args.json, report)
+    ok = report.get("ok", report.get("passed", True)) if isinstance(report, dict) else True
+    return EXIT_OK if ok else EXIT_FAILED
+
+
+def cmd_bench_tick(args: argparse.Namespace) -> int:
+    task = load_task(args.task)
+    check_task(task, kinematics=False)
+    bench_tick = _backend("qproll.bench_tick", "bench_tick", "qproll bench tick")
+    result = bench_tick(task, solvers=args.solver or None, ticks=args.ticks)
+    print(json.dumps(_as_dict(result), indent=2, default=_jsonable))
+    _write_json(args.json, _as_dict(result))
+    return EXIT_OK
+
+
+def cmd_bench_sim(args: argparse.Namespace) -> int:
+    task = load_task(args.task)
+    check_task(task, kinematics=False)
+    bench_sim = _backend("sim.bench", "bench_sim", "qproll bench sim")
+    result = bench_sim(task)
+    print(json.dumps(_as_dict(result), indent=2, default=_jsonable))
+    _write_json(args.json, _as_dict(result))
+    return EXIT_OK
+
+
+def cmd_bench_solvers(args: argparse.Namespace) -> int:
+    bench_main = _backend("qproll.bench_solvers", "main", "qproll bench solvers")
+    argv = list(args.sets)
+    if args.solvers:
+        argv += ["--solvers", args.solvers]
+    if args.modes:
+        argv += ["--modes", args.modes]
+    if args.out:
+        argv += ["--out", args.out]
+    rc = bench_main(argv)
+    return EXIT_OK if rc is None else int(rc)
+
+
+def cmd_emulate(args: argparse.Namespace) -> int:
+    task = load_task(args.task)
+    check_task(task, kinematics=False)
+    emulate = _backend("hardware.emulator", "main", "qproll emulate")
+    rc = emulate(task)
+    return EXIT_OK if rc is None else int(rc)
+
+
+# --------------------------------------------------------------------------------------------------
+# parser and entry point
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="qproll", description="QP control of compliant in-hand rolling.")
+    p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    v = sub.add_parser("validate", help="check task files (schema, solver, hardware section, reachability)")
+    v.add_argument("tasks", nargs="+", metavar="TASK.yaml")
+    v.add_argument("--schema-only", action="store_true", help="skip the hand-kinematics checks")
+    v.set_defaults(func=cmd_validate)
+
+    r = sub.add_parser("run", help="run a task closed loop and write a run folder")
+    r.add_argument("task", metavar="TASK.yaml")
+    r.add_argument("--plant", choices=("sim", "hardware"), help="override plant.kind")
+    r.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: the motion's)")
+    r.add_argument("--out", metavar="DIR", help="run folder (default: runs/<timestamp>_<task>)")
+    r.add_argument("--seed", type=int, metavar="N", help="override plant.seed")
+    r.add_argument(
+        "--controller", choices=("qp", "feedforward", "feedforward+feedback"), help="override controller.kind"
+    )
+    r.add_argument("--solver", metavar="NAME", help="override controller.solver.name")
+    r.add_argument("--record-qp", metavar="FILE", help="save every tick's QP (controller's record_qp hook)")
+    r.add_argument("--no-plots", action="store_true", help="do not write plots/")
+    r.add_argument("--quiet", action="store_true", help="no progress bar; print the summary only on failure")
+    r.set_defaults(func=cmd_run)
+
+    pl = sub.add_parser("plot", help="(re)draw the plots of a run folder")
+    pl.add_argument("run_dir", metavar="RUN_DIR")
+    pl.set_defaults(func=cmd_plot)
+
+    cm = sub.add_parser("check-model", help="validate the plant's model against the controller's mechanics")
+    cm.add_argument("task", metavar="TASK.yaml")
+    cm.add_argument("--json", metavar="FILE")
+    cm.set_defaults(func=cmd_check_model)
+
+    b = sub.add_parser("bench", help="benchmarks")
+    bsub = b.add_subparsers(dest="bench", required=True, metavar="WHAT")
+    bt = bsub.add_parser("tick", help="time the controller's tick phases")
+    bt.add_argument("task", metavar="TASK.yaml")
+    bt.add_argument("--solver", action="append", metavar="NAME", help="solver to time (repeatable)")
+    bt.add_argument("--ticks", type=int, default=1000, metavar="N")
+    bt.add_argument("--json", metavar="FILE")
+    bt.set_defaults(func=cmd_bench_tick)
+    bs = bsub.add_parser("sim", help="time the simulated plant")
+    bs.add_argument("task", metavar="TASK.yaml")
+    bs.add_argument("--json", metavar="FILE")
+    bs.set_defaults(func=cmd_bench_sim)
+    bq = bsub.add_parser("solvers", help="benchmark QP solvers on saved problem sets")
+    bq.add_argument("sets", nargs="*", metavar="SET")
+    bq.add_argument("--solvers", metavar="A,B,...")
+    bq.add_argument("--modes", metavar="cold,warm,fixed")
+    bq.add_argument("--out", metavar="DIR")
+    bq.set_defaults(func=cmd_bench_solvers)
+
+    e = sub.add_parser("emulate", help="serve the hand protocol from a simulated hand")
+    e.add_argument("task", metavar="TASK.yaml")
+    e.set_defaults(func=cmd_emulate)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``qproll`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (QprollError, FileNotFoundError) as e:
+        if args.debug:
+            traceback.print_exc()
+        print(f"qproll {args.command}: error: {e}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print(f"qproll {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:
+        if args.debug:
+            traceback.print_exc()
+        print(
+            f"qproll {args.command}: internal error: {type(e).__name__}: {e} (rerun with --debug for the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,238 @@
+"""Plots of a run folder (PNG, matplotlib's Agg backend), drawn from ``log.npz`` alone.
+
+``plot_run(run_dir)`` writes into ``run_dir/plots/``:
+
+* ``tracking.png``: object rotation and position vs desired, and the tracking error;
+* ``forces.png``: contact normal forces with the minimum, and friction-cone usage;
+* ``contacts.png``: contact location on each dome (angle from the dome axis vs time, and the path on the
+  dome seen from above) against the sensing-cap bound;
+* ``timing.png``: histograms of QP solve time and tick time against the control period;
+* ``joints.png``: measured, commanded and applied joint positions.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from qproll.runlog import load_log
+
+_DPI = 110
+
+
+def _cumulative_rotation(T: np.ndarray) -> np.ndarray:
+    """Σ log(R_k R_{k−1}ᵀ) [rad] (world axes): the rotation since the first tick, unwrapped past π."""
+    R = T[:, :3, :3]
+    ok = np.all(np.isfinite(R), axis=(1, 2))
+    out = np.full((R.shape[0], 3), np.nan)
+    if not ok.any():
+        return out
+    idx = np.flatnonzero(ok)
+    Rk = R[idx]
+    inc = Rotation.from_matrix(np.einsum("kij,klj->kil", Rk[1:], Rk[:-1])).as_rotvec()
+    out[idx] = np.vstack([np.zeros(3), np.cumsum(inc, axis=0)])
+    return out
+
+
+def _finger_colors(n: int) -> list:
+    cmap = plt.get_cmap("tab10")
+    return [cmap(i % 10) for i in range(n)]
+
+
+def plot_tracking(log: dict, path: Path) -> None:
+    t = log["t_s"] - log["t_s"][0]
+    jointed = str(log["environment_type"]) in ("hinge", "screw")
+    axis = log["environment_axis"]
+    rot_des, rot = _cumulative_rotation(log["T_wo_des"]), _cumulative_rotation(log["T_wo"])
+    rot_obs = _cumulative_rotation(np.where(log["object_obs_valid"][:, None, None], log["T_wo_obs"], np.nan))
+    p0 = log["T_wo_des"][0, :3, 3]
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8.5), sharex=True)
+    if jointed:
+        ax[0].plot(t, rot_des @ axis, "k--", label="desired")
+        ax[0].plot(t, rot @ axis, "C0", label="measured")
+        ax[0].plot(t, rot_obs @ axis, "C0", alpha=0.35, lw=0.8, label="vision (as the controller saw it)")
+        ax[0].set_ylabel("object angle about the joint axis [rad]")
+    else:
+        for j, name in enumerate("xyz"):
+            ax[0].plot(t, rot_des[:, j], "--", color=f"C{j}", label=f"desired {name}")
+            ax[0].plot(t, rot[:, j], color=f"C{j}", label=f"measured {name}")
+        ax[0].set_ylabel("object rotation since start [rad]\n(world axes)")
+    ax[0].legend(loc="best", fontsize=8, ncol=2)
+    ax[0].set_title("object motion vs desired")
+    for j, name in enumerate("xyz"):
+        ax[1].plot(t, 1e3 * (log["T_wo_des"][:, j, 3] - p0[j]), "--", color=f"C{j}", label=f"desired {name}")
+        ax[1].plot(t, 1e3 * (log["T_wo"][:, j, 3] - p0[j]), color=f"C{j}", label=f"measured {name}")
+    ax[1].set_ylabel("object position since start [mm]")
+    ax[1].legend(loc="best", fontsize=8, ncol=3)
+    ax[2].plot(t, log["err_rot_rad"], "C3", label="rotation error [rad]")
+    ax[2].set_ylabel("rotation error [rad]", color="C3")
+    ax2 = ax[2].twinx()
+    ax2.plot(t, 1e3 * log["err_pos_m"], "C2", label="position error [mm]")
+    ax2.set_ylabel("position error [mm]", color="C2")
+    ax[2].set_xlabel("time [s]")
+    ax[2].set_title("tracking error (measured vs desired)")
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
+def plot_forces(log: dict, path: Path) -> None:
+    t = log["t_s"] - log["t_s"][0]
+    names = [str(s) for s in log["finger_names"]]
+    colors = _finger_colors(len(names))
+    fig, ax = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for i, name in enumerate(names):
+        ax[0].plot(t, log["normal_force_n"][:, i], color=colors[i], label=name)
+        ax[1].plot(t, log["friction_usage"][:, i], color=colors[i], label=name)
+    f_min = float(log["min_normal_force_n_criterion"])
+    ax[0].axhline(f_min, color="k", ls="--", lw=1, label=f"minimum (success) {f_min:g} N")
+    ax[0].set_ylim(bottom=0.0)
+    ax[0].set_ylabel("normal force λ_N [N]")
+    ax[0].set_title("contact normal forces")
+    ax[0].legend(loc="best", fontsize=8)
+    ax[1].axhline(
+        1.0, color="k", ls="--", lw=1, label=f"friction cone edge (μ = {float(log['friction_mu']):g})"
+    )
+    ax[1].set_ylim(0.0, max(1.2, float(np.nanmax(log["friction_usage"], initial=0.0)) * 1.05))
+    ax[1].set_ylabel("friction-cone usage ‖f_t‖ / (μ λ_N)")
+    ax[1].set_xlabel("time [s]")
+    ax[1].set_title("friction-cone usage (1 = about to slip)")
+    ax[1].legend(loc="best", fontsize=8)
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
+def _dome_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors completing the dome axis a to a right-handed frame."""
+    e = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = e - (e @ a) * a
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(a, e1)
+
+
+def plot_contacts(log: dict, path: Path) -> None:
+    t = log["t_s"] - log["t_s"][0]
+    names = [str(s) for s in log["finger_names"]]
+    n = len(names)
+    colors = _finger_colors(n)
+    caps = log["cap_half_angle_rad"]
+    axes = log["dome_axis"]
+    fig = plt.figure(figsize=(max(9, 3.2 * n), 7.5))
+    top = fig.add_subplot(2, 1, 1)
+    for i, name in enumerate(names):
+        top.plot(t, log["cap_angle_rad"][:, i], color=colors[i], label=name)
+        top.axhline(caps[i], color=colors[i], ls="--", lw=1)
+    top.axhline(np.nan, color="k", ls="--", lw=1, label="cap half-angle (bound)")
+    top.set_ylabel("contact angle from dome axis [rad]")
+    top.set_xlabel("time [s]")
+    top.set_title("contact location on each dome vs the sensing-cap bound")
+    top.set_ylim(
+        0.0, max(float(caps.max()) * 1.1, float(np.nanmax(log["cap_angle_rad"], initial=0.0)) * 1.05)
+    )
+    top.legend(loc="best", fontsize=8, ncol=n + 1)
+    top.grid(alpha=0.3)
+    for i, name in enumerate(names):
+        a = axes[i] / np.linalg.norm(axes[i])
+        e1, e2 = _dome_basis(a)
+        nu = log["nu_f"][:, i]
+        theta = np.arccos(np.clip(nu @ a, -1.0, 1.0))
+        phi = np.arctan2(nu @ e2, nu @ e1)
+        ax = fig.add_subplot(2, n, n + 1 + i, projection="polar")
+        ax.plot(phi, theta, ".", ms=2, color=colors[i])
+        if np.isfinite(theta).any():
+            k = np.flatnonzero(np.isfinite(theta))
+            ax.plot(phi[k[0]], theta[k[0]], "o", color="k", ms=5, label="start")
+            ax.plot(phi[k[-1]], theta[k[-1]], "s", color="k", ms=5, label="end")
+        ring = np.linspace(0, 2 * math.pi, 200)
+        ax.plot(ring, np.full_like(ring, caps[i]), "r--", lw=1, label="cap bound")
+        ax.set_rmax(max(float(caps[i]) * 1.15, float(np.nanmax(theta, initial=0.0)) * 1.05))
+        ax.set_title(f"{name}: path on the dome\n(radius = angle from axis [rad])", fontsize=9)
+        ax.tick_params(labelsize=7)
+        if i == 0:
+            ax.legend(loc="lower left", bbox_to_anchor=(-0.35, -0.25), fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
+def plot_timing(log: dict, path: Path) -> None:
+    period_us = 1e6 * float(log["dt_s"])
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    solve = 1e6 * log["qp_solve_time_s"]
+    solve = solve[np.isfinite(solve)]
+    if solve.size:
+        ax[0].hist(solve, bins=50, color="C0")
+        ax[0].axvline(np.median(solve), color="k", ls=":", label=f"median {np.median(solve):.0f} µs")
+        ax[0].legend(fontsize=8)
+    else:
+        ax[0].text(0.5, 0.5, "the controller reported no solve times", ha="center", transform=ax[0].transAxes)
+    ax[0].set_xlabel("QP solve time [µs]")
+    ax[0].set_ylabel("ticks")
+    ax[0].set_title("QP solve time")
+    tick = 1e6 * log["tick_time_s"]
+    ax[1].hist(tick, bins=50, color="C1")
+    if math.isfinite(period_us):
+        ax[1].axvline(period_us, color="r", ls="--", label=f"period {period_us:.0f} µs")
+    ax[1].axvline(np.median(tick), color="k", ls=":", label=f"median {np.median(tick):.0f} µs")
+    ax[1].set_xlabel("tick time, read → write [µs]")
+    ax[1].set_title(f"tick time ({int(np.count_nonzero(log['deadline_miss']))} deadline misses)")
+    ax[1].legend(fontsize=8)
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
+def plot_joints(log: dict, path: Path) -> None:
+    t = log["t_s"] - log["t_s"][0]
+    names = [str(s) for s in log["joint_names"]]
+    fig, ax = plt.subplots(1, 1, figsize=(9, 5))
+    for j, name in enumerate(names):
+        c = f"C{j % 10}"
+        ax.plot(t, log["q"][:, j], color=c, label=name)
+        ax.plot(t, log["q_des"][:, j], "--", color=c, lw=0.8)
+        ax.plot(t, log["q_applied"][:, j], ":", color=c, lw=0.8)
+    ax.plot([], [], "k-", label="measured")
+    ax.plot([], [], "k--", label="commanded")
+    ax.plot([], [], "k:", label="applied")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("joint position [rad]")
+    ax.set_title("joints")
+    ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
+def plot_run(run_dir: str | Path) -> list[Path]:
+    """Draw every plot of the run folder into ``run_dir/plots/``; returns the files written."""
+    run_dir = Path(run_dir)
+    log = load_log(run_dir / "log.npz")
+    out = run_dir / "plots"
+    out.mkdir(exist_ok=True)
+    paths = []
+    for name, fn in (
+        ("tracking", plot_tracking),
+        ("forces", plot_forces),
+        ("contacts", plot_contacts),
+        ("timing", plot_timing),
+        ("joints", plot_joints),
+    ):
+        p = out / f"{name}.png"
+        fn(log, p)
+        paths.append(p)
+    return paths
