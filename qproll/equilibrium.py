@@ -35,6 +35,9 @@ from qproll.surfaces import Fingertip, Surface, contact_on_object
 
 __all__ = ["EquilibriumError", "EquilibriumResult", "anchors_for_grip", "static_equilibrium"]
 
+ILL_POSED_RCOND = 1e-12
+"""The Newton system is treated as singular (no isolated equilibrium) below this σ_min/σ_max."""
+
 
 class EquilibriumError(QprollError, RuntimeError):
     """Newton's method did not reach a static equilibrium; carries the last residual norms."""
@@ -328,10 +331,15 @@ def static_equilibrium(
             e = np.zeros(m)
             e[j] = h
             Jm[:, j] = (residual(x + e)[0] - residual(x - e)[0]) / (2 * h)
-        try:
-            dx = np.linalg.solve(Jm, -r)
-        except np.linalg.LinAlgError:
-            dx = np.linalg.lstsq(Jm, -r, rcond=None)[0]
+        U, sv, Vt = np.linalg.svd(Jm)
+        if sv[-1] < ILL_POSED_RCOND * sv[0]:
+            raise EquilibriumError(
+                "static equilibrium is not isolated: the residual Jacobian is singular "
+                f"(σ_min/σ_max = {sv[-1] / sv[0]:.1e}), e.g. a symmetry of the object that neither the "
+                "contact places nor the loads pin (a sphere free to turn in place, a cylinder on a screw)",
+                norms,
+            )
+        dx = -(Vt.T @ ((U.T @ r) / sv))
         step, r0 = 1.0, float(np.abs(r).max())
         while step > 1e-4:
             x_try = x + step * dx
