@@ -1,0 +1,1 @@
+"""Small runnable examples of the mechanics core (``python -m qproll.examples.<name>``)."""
