@@ -51,7 +51,7 @@ _OFFSET_BUCKET_S = 0.1  # hand-clock offset: max per bucket of this length [s] .
 _OFFSET_BUCKETS = 5  # ... over this many buckets
 _RETRY_S = 0.1  # resend period of HELLO / CONTROL / ESTOP until acknowledged
 _SPIN_S = 0.0004  # the last part of a wait is spent in short sleeps instead of one long one (less jitter)
-_QUIET = frozenset({"clamp_position", "limit_velocity", "limit_acceleration", "repeat"})
+_QUIET = frozenset({"clamp_position", "limit_velocity", "limit_acceleration", "repeat", "recovered"})
 
 
 class HardwareError(QprollError):

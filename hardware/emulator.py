@@ -88,23 +88,25 @@ class EmulatorConfig(BaseModel):
 
 
 def make_plant_from_task(path: str | Path) -> Plant:
-    """Build the MuJoCo plant of a task file (imports ``sim`` lazily, so the emulator runs without it).
-
-    The integrator wires this to the sim package's factory; the expected entry point is
-    ``sim.make_plant(task: qproll.config.TaskConfig) -> Plant``.
-    """
+    """The MuJoCo plant of a task file, ``sim.plant.SimPlant(task)`` (``sim`` is imported lazily, so the
+    emulator also runs where only the fake plant is wanted)."""
     from qproll.config import load_task
+    from sim.plant import SimPlant
 
-    task = load_task(path)
-    import sim
+    return SimPlant(load_task(path))
 
-    factory = getattr(sim, "make_plant", None)
-    if factory is None:
-        raise RuntimeError(
-            "sim.make_plant(task) is not available yet: the MuJoCo plant is not wired into the emulator "
-            "(use --fake-plant for the in-repo stand-in)"
-        )
-    return factory(task)
+
+def plant_joint_limits(plant: Plant) -> tuple[np.ndarray, np.ndarray] | None:
+    """The hard joint limits [rad] the hand reports in HAND_INFO: ``plant.joint_limits`` when the plant
+    has it (the fake plant), else the MuJoCo joint ranges of a ``SimPlant`` (``index.joint_range``)."""
+    lim = getattr(plant, "joint_limits", None)
+    if lim is not None:
+        return np.asarray(lim[0], float), np.asarray(lim[1], float)
+    rng = getattr(getattr(plant, "index", None), "joint_range", None)
+    if rng is not None:
+        r = np.asarray(rng, float)
+        return r[:, 0].copy(), r[:, 1].copy()
+    return None
 
 
 class _Link:
@@ -174,7 +176,7 @@ class Emulator:
         self._queue: list[tuple[float, int, str, bytes, Any]] = []  # (release, n, "tx"/"rx", data, addr)
         self._n = 0
         n = len(plant.joint_names)
-        lim = joint_limits or getattr(plant, "joint_limits", None)
+        lim = joint_limits or plant_joint_limits(plant)
         self.hard_min, self.hard_max = (
             (np.asarray(lim[0], float), np.asarray(lim[1], float))
             if lim

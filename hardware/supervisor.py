@@ -241,7 +241,9 @@ class Supervisor:
         self._t_fresh = now
         self._repeats = 0
         if self._wd is not SupervisorState.TRACK:
-            ivs.append(Intervention(now, "resume", f"fresh command after {self._wd.value}"))
+            # Back from a few repeats is routine jitter ("recovered", logged quietly); from HOLD it is news.
+            kind = "resume" if self._wd is SupervisorState.HOLD else "recovered"
+            ivs.append(Intervention(now, kind, f"fresh command after {self._wd.value}"))
             self._wd = SupervisorState.TRACK
             if not self.stale:
                 self.reason, self.reason_text = TerminationReason.NONE, ""

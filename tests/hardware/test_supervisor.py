@@ -136,7 +136,7 @@ def test_watchdog_recovers_from_repeat_and_hold() -> None:
     assert out is not None and sup.state is SupervisorState.REPEAT
     clock.t += 0.002
     out = sup.filter(cmd([0.0, 0.0, 0.0]))
-    assert sup.state is SupervisorState.TRACK and out.interventions[0].kind == "resume"
+    assert sup.state is SupervisorState.TRACK and out.interventions[0].kind == "recovered"
     for _ in range(10):  # into HOLD
         clock.t += 0.002
         sup.tick()
