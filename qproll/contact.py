@@ -37,7 +37,10 @@ def tangent_basis(n: np.ndarray) -> np.ndarray:
     t1 /= math.sqrt(float(t1 @ t1))
     B = np.empty((3, 2))
     B[:, 0] = t1
-    B[:, 1] = np.cross(n, t1)
+    # n × t1 written out: np.cross costs several µs per call, and this runs per finger per tick
+    B[0, 1] = n[1] * t1[2] - n[2] * t1[1]
+    B[1, 1] = n[2] * t1[0] - n[0] * t1[2]
+    B[2, 1] = n[0] * t1[1] - n[1] * t1[0]
     return B
 
 

@@ -46,18 +46,22 @@ _N_TERMS = 11
 # Series coefficients of f_n(θ) = Σ_k (−1)^k θ^{2k}/(2k+n)!; f_1 = sinθ/θ, f_2 = (1−cosθ)/θ²,
 # f_3 = (θ−sinθ)/θ³, f_4 = (θ²/2+cosθ−1)/θ⁴, f_5 = (sinθ−θ+θ³/6)/θ⁵.
 _F_COEF = {
-    n: np.array([(-1.0) ** k / math.factorial(2 * k + n) for k in range(_N_TERMS)]) for n in (1, 2, 3, 4, 5)
+    n: tuple((-1.0) ** k / math.factorial(2 * k + n) for k in reversed(range(_N_TERMS)))
+    for n in (1, 2, 3, 4, 5)
 }
 # (1 − (θ/2)cot(θ/2))/θ² = −Σ_{n≥1} (−1)^n B_{2n} θ^{2n−2}/(2n)!, Bernoulli numbers B_2 … B_20.
 _BERNOULLI = [1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510]
 _BERNOULLI += [43867 / 798, -174611 / 330]
-_JINV_COEF = np.array([-((-1.0) ** n) * b / math.factorial(2 * n) for n, b in enumerate(_BERNOULLI, start=1)])
+_JINV_COEF = tuple(
+    reversed([-((-1.0) ** n) * b / math.factorial(2 * n) for n, b in enumerate(_BERNOULLI, start=1)])
+)
 
 
-def _series(coef: np.ndarray, t2: float) -> float:
-    """Evaluate Σ_k coef[k] t2^k by Horner's rule."""
+def _series(coef: tuple[float, ...], t2: float) -> float:
+    """Evaluate Σ_k c_k t2^k by Horner's rule; ``coef`` holds c_k from the highest k down (plain floats,
+    which Python multiplies several times faster than numpy scalars)."""
     acc = 0.0
-    for c in coef[::-1]:
+    for c in coef:
         acc = acc * t2 + c
     return acc
 
