@@ -82,11 +82,9 @@ def _check_hardware_section(task: TaskConfig) -> None:
     except ValidationError as e:
         err = e.errors()[0]
         loc = ("plant", "hardware", *err["loc"])
-        msg = (
-            "unknown key (not part of the hardware schema)"
-            if err["type"] == "extra_forbidden"
-            else err["msg"]
-        )
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key (not part of the hardware schema)"
         raise task.error(loc, msg) from None
 
 
@@ -150,8 +148,9 @@ class ProgressBar:
     On a terminal the line is redrawn in place; otherwise only the final line is printed.
     """
 
-    def __init__(self, label: str, stream: Any = sys.stderr, enabled: bool = True):
-        self.label, self.stream, self.enabled = label, stream, enabled
+    def __init__(self, label: str, stream: Any = None, enabled: bool = True):
+        self.label, self.enabled = label, enabled
+        self.stream = sys.stderr if stream is None else stream
         self.tty = bool(getattr(stream, "isatty", lambda: False)())
 
     def __call__(self, k: int, n: int, t_s: float, wall_s: float, status: str) -> None:

@@ -737,10 +737,12 @@ def parse_task(text: str, file: str = "<string>", base_dir: Path | None = None) 
         problems = []
         for err in e.errors():
             loc = tuple(err["loc"])
-            msg = err["msg"]
+            msg = err["msg"].removeprefix("Value error, ")
             if err["type"] == "extra_forbidden":
                 msg = "unknown key (not part of the task schema)"
-            elif "input" in err and err["type"] not in ("missing",):
+            elif err["type"] == "missing":
+                msg = "required key is missing (Field required)"
+            elif "input" in err and not isinstance(err["input"], dict):
                 msg = f"{msg} (got {err['input']!r})"
             problems.append((_path_str(loc), _locate(lines, loc), msg))
         raise ConfigError(file, problems) from None
@@ -870,7 +872,7 @@ def check_initial_grasp(task: TaskConfig) -> np.ndarray:
         kin = HandKinematics.from_task(task)
     except InvalidInputError as e:
         for i, f in enumerate(fingers):
-            if repr(f.anchor_body) in str(e):
+            if f"anchor body {f.anchor_body!r} is not in" in str(e):
                 raise task.error(("hand", "fingers", i, "anchor_body"), str(e)) from None
         raise task.error(("hand", "model_file"), f"cannot load the hand model: {e}") from None
     T_wo = task.object.pose.matrix()

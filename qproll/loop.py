@@ -168,17 +168,22 @@ class _Recorder:
             self._record_info(k, info)
 
     def _record_truth(self, k: int, tr: Any) -> None:
-        """Ground truth of a simulated plant (see sim.plant.SimPlant.truth)."""
-        self.T_wo[k], self.V_wo[k] = tr.T_wo, tr.V_wo
-        self.contact[k] = tr.in_contact
-        self.F[k] = tr.F_con
-        self.nu[k], self.p_o[k], self.p_w[k] = tr.nu_f, tr.p_o, tr.p_w
+        """Ground truth of a simulated plant (:class:`sim.plant.SimTruth`). A finger out of contact has
+        zero normal and tangential force (its contact point and location are NaN)."""
+        T = self.T_wo[k]
+        T[:] = tr.T_wo
+        self.V_wo[k] = tr.V_wo
+        contact = self.contact[k]
+        contact[:] = tr.in_contact
+        self.F[k] = tr.F_con_w
+        self.nu[k], self.p_w[k] = tr.nu_f, tr.contact_point_w
+        self.p_o[k] = (tr.contact_point_w - T[:3, 3]) @ T[:3, :3]
         self.slip[k] = tr.slip_m
-        n = tr.n_w  # object's outward normal at each contact, (F, 3)
+        n = tr.contact_normal_w  # object's outward normal at each contact, (F, 3)
         f = self.F[k, :, 3:]
         fn = np.einsum("ij,ij->i", n, f)
-        self.fn[k] = -fn
-        self.ft[k] = np.linalg.norm(f - fn[:, None] * n, axis=1)
+        self.fn[k] = np.where(contact, -fn, 0.0)
+        self.ft[k] = np.where(contact, np.linalg.norm(f - fn[:, None] * n, axis=1), 0.0)
 
     def _record_tactile(self, k: int, obs: Observation) -> None:
         """Without ground truth: the object pose from vision, contact forces from the tactile frames.

@@ -133,14 +133,22 @@ def plot_contacts(log: dict, path: Path) -> None:
     top = fig.add_subplot(2, 1, 1)
     for i, name in enumerate(names):
         top.plot(t, log["cap_angle_rad"][:, i], color=colors[i], label=name)
-        top.axhline(caps[i], color=colors[i], ls="--", lw=1)
-    top.axhline(np.nan, color="k", ls="--", lw=1, label="cap half-angle (bound)")
+    # The time plot is scaled to the data (the dome plots below show the whole cap); the bound is drawn
+    # when it is in view and named in the title when it is not.
+    peak = float(np.nanmax(log["cap_angle_rad"], initial=0.0))
+    y_max = max(1.3 * peak, 0.1)
+    same = bool(np.all(caps == caps[0]))
+    for i in range(n if not same else 1):
+        if caps[i] <= y_max:
+            top.axhline(
+                caps[i], color="k" if same else colors[i], ls="--", lw=1, label=None if i else "cap bound"
+            )
+    top.set_ylim(0.0, y_max if caps.min() > y_max else max(y_max, 1.05 * float(caps.max())))
     top.set_ylabel("contact angle from dome axis [rad]")
     top.set_xlabel("time [s]")
-    top.set_title("contact location on each dome vs the sensing-cap bound")
-    top.set_ylim(
-        0.0, max(float(caps.max()) * 1.1, float(np.nanmax(log["cap_angle_rad"], initial=0.0)) * 1.05)
-    )
+    bound = f"{caps[0]:g} rad" if same else ", ".join(f"{c:g}" for c in caps) + " rad"
+    off = "" if caps.min() <= y_max else " — off scale"
+    top.set_title(f"contact location on each dome (cap bound {bound}{off})")
     top.legend(loc="best", fontsize=8, ncol=n + 1)
     top.grid(alpha=0.3)
     for i, name in enumerate(names):

@@ -225,6 +225,11 @@ def _nanmin(a: np.ndarray) -> float:
     return float(a.min()) if a.size else math.nan
 
 
+def _nanmedian(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if a.size else math.nan
+
+
 def _rms(a: np.ndarray) -> float:
     a = a[np.isfinite(a)]
     return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
@@ -292,7 +297,7 @@ def summarize(log: Mapping[str, np.ndarray], meta: RunMeta, success_config: Any)
         "qp_status_counts": {names[c]: int(k) for c, k in zip(codes, counts, strict=True)},
         "qp_relaxed_ticks": int(np.count_nonzero(log["qp_relaxed_rows"])),
         "qp_solve_time_us": {
-            "median": _finite_or_none(np.nanmedian(log["qp_solve_time_s"]) * 1e6) if n else None,
+            "median": _finite_or_none(_nanmedian(log["qp_solve_time_s"]) * 1e6),
             "max": _finite_or_none(_nanmax(log["qp_solve_time_s"]) * 1e6),
         },
         "tick_time_us": {

@@ -39,7 +39,8 @@ def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 class FakePlant:
-    """Implements qproll.plant.Plant, plus ``truth()`` (ground truth, as sim.plant.SimPlant)."""
+    """Implements qproll.plant.Plant, plus ``truth()`` (ground truth with the fields of
+    sim.plant.SimTruth that the loop reads)."""
 
     def __init__(
         self,
@@ -120,11 +121,10 @@ class FakePlant:
             T_wo=T_wo,
             V_wo=V_wo,
             in_contact=contact,
-            F_con=F,
-            nu_f=nu_f,
-            p_o=p_o,
-            p_w=p_w,
-            n_w=n_w,
+            F_con_w=F,
+            nu_f=np.where(contact[:, None], nu_f, np.nan),
+            contact_point_w=np.where(contact[:, None], p_w, np.nan),
+            contact_normal_w=np.where(contact[:, None], n_w, np.nan),
             slip_m=np.full(self.n, self.slip_rate_m_s * self.t),
         )
 
@@ -137,7 +137,7 @@ class FakePlant:
         T_obs[:3, 3] += self.rng.normal(0.0, 1e-4, 3)
         tactile = [
             TactileReading(
-                i, self.t, self.seq, bool(tr.in_contact[i]), True, np.eye(4), tr.nu_f[i], tr.F_con[i]
+                i, self.t, self.seq, bool(tr.in_contact[i]), True, np.eye(4), tr.nu_f[i], tr.F_con_w[i]
             )
             for i in range(self.n)
         ]

@@ -1,0 +1,134 @@
+"""``qproll validate``: every shipped task is valid; a table of deliberately broken task files, each
+rejected with exit code 2 and a message naming the file, the key path, the line and what was expected."""
+
+from __future__ import annotations
+
+import copy
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from qproll.cli import main
+from qproll.config import load_task
+
+REPO = Path(__file__).parents[2]
+SHIPPED = sorted((REPO / "problems").glob("*.yaml"))
+BASE = REPO / "problems" / "cylinder_spin.yaml"
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_shipped_task_validates(path, capsys):
+    assert main(["validate", str(path)]) == 0, capsys.readouterr().err
+    assert "ok" in capsys.readouterr().out
+
+
+def _base() -> dict:
+    data = yaml.safe_load(BASE.read_text())
+    data["hand"]["model_file"] = str(load_task(BASE).model_path())
+    return data
+
+
+def _set(path: str, value):
+    def mutate(d):
+        keys = [int(k) if k.isdigit() else k for k in path.split(".")]
+        for k in keys[:-1]:
+            d = d.setdefault(k, {}) if isinstance(d, dict) else d[k]
+        if value is _DELETE:
+            del d[keys[-1]]
+        else:
+            d[keys[-1]] = value
+
+    return mutate
+
+
+_DELETE = object()
+
+# (id, mutation, key path expected in the message, text expected in the message)
+BROKEN = [
+    ("negative radius", _set("object.shape.radius_m", -0.03), "object.shape.radius_m", "greater than 0"),
+    ("zero mass", _set("object.mass_kg", 0.0), "object.mass_kg", "greater than 0"),
+    (
+        "non-SPD stiffness",
+        _set("hand.fingers.0.flexure.stiffness.translational_n_per_m", [600.0, -5.0, 600.0]),
+        "hand.fingers[0].flexure.stiffness",
+        "not positive definite",
+    ),
+    (
+        "asymmetric stiffness",
+        _set(
+            "hand.fingers.1.flexure.stiffness",
+            {"matrix": [[1.0 if i == j else (0.1 if (i, j) == (0, 1) else 0.0) for j in range(6)] for i in range(6)]},
+        ),
+        "hand.fingers[1].flexure.stiffness",
+        "not symmetric",
+    ),
+    ("min > max force", _set("controller.normal_force", {"min_n": 5.0, "max_n": 2.0, "target_n": 3.0}), "controller.normal_force", "min_n ≤ target_n ≤ max_n"),
+    ("unknown key", _set("object.colour", "red"), "object.colour", "unknown key"),
+    ("misspelt key", _set("loop.rate", 500), "loop.rate", "unknown key"),
+    ("wrong type", _set("loop.rate_hz", "fast"), "loop.rate_hz", "valid number"),
+    ("missing key", _set("object.mass_kg", _DELETE), "object.mass_kg", "Field required"),
+    ("unknown solver", _set("controller.solver.name", "nosuchqp"), "controller.solver.name", "unknown QP solver"),
+    ("unknown shape", _set("object.shape.type", "torus"), "object.shape", "cylinder"),
+    ("cap beyond hemisphere", _set("hand.fingers.0.fingertip.cap_half_angle_rad", 2.0), "hand.fingers[0].fingertip.cap_half_angle_rad", "less than or equal"),
+    ("screw without pitch", _set("object.environment.type", "screw"), "object.environment", "pitch"),
+    (
+        "waypoints out of order",
+        _set("motion.waypoints", [{"t_s": 1.0, "angle_rad": 0.0}, {"t_s": 0.5, "angle_rad": 0.2}]),
+        "motion",
+        "strictly increasing",
+    ),
+    ("angle on a free object", _set("object.environment.type", "free"), "motion.waypoints[0].angle_rad", "hinge or screw"),
+    ("contact of an unknown finger", _set("initial_grasp.contacts.0.finger", "thumb"), "initial_grasp.contacts[0].finger", "unknown finger"),
+    ("contact off the usable band", _set("initial_grasp.contacts.1.height_m", 0.035), "initial_grasp.contacts[1].height_m", "usable band"),
+    ("missing model file", _set("hand.model_file", "no_such_hand.xml"), "hand.model_file", "model file not found"),
+    ("unknown anchor body", _set("hand.fingers.1.anchor_body", "f9_anchor"), "hand.fingers[1].anchor_body", "not in"),
+    ("object out of reach", _set("object.pose", {"position_m": [0.3, 0.0, 0.0]}), "initial_grasp.contacts[0]", "cannot reach"),
+    ("object too big", _set("object.shape.radius_m", 0.2), "initial_grasp.contacts[0]", "cannot reach"),
+    ("wrong joint count", _set("initial_grasp", {"joint_angles_rad": [0.0, 0.1]}), "initial_grasp.joint_angles_rad", "expected 9 angles"),
+    ("bad hardware section", _set("plant.hardware", {"hand_prot": 47100}), "plant.hardware.hand_prot", "unknown key"),
+    ("hardware limits reversed", _set("plant.hardware", {"hard_min_rad": [1.0], "hard_max_rad": [0.0]}), "plant.hardware", ""),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("mutate, key_path, expect", [b[1:] for b in BROKEN], ids=[b[0] for b in BROKEN])
+def test_broken_task_is_rejected_at_its_key(tmp_path, capsys, mutate, key_path, expect):
+    data = copy.deepcopy(_base())
+    mutate(data)
+    text = yaml.safe_dump(data, sort_keys=False)
+    path = tmp_path / "broken.yaml"
+    path.write_text(text)
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    m = re.search(rf"{re.escape(str(path))}:(\d+): {re.escape(key_path)}(?![\w.\[])[^\n]*", err)
+    assert m, f"no '{path}:<line>: {key_path}' in:\n{err}"
+    assert expect in m.group(0), err
+    # The line points at the key (or, for a key that is missing, at its section).
+    line = text.splitlines()[int(m.group(1)) - 1]
+    last = [k for k in re.split(r"[.\[\]]", key_path) if k and not k.isdigit()][-1]
+    if "Field required" not in expect:
+        assert last in line or line.lstrip().startswith("-"), (line, key_path)
+
+
+@pytest.mark.parametrize(
+    "text, line, expect",
+    [
+        ("name: a\nname: b\n", 2, "name: duplicate key"),
+        ("name: a\n  hand: [\n", 2, "malformed YAML"),
+        ("- just\n- a list\n", 1, "expected a mapping"),
+    ],
+    ids=["duplicate key", "malformed", "not a mapping"],
+)
+def test_unparseable_files_name_the_line(tmp_path, capsys, text, line, expect):
+    path = tmp_path / "t.yaml"
+    path.write_text(text)
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}:{line}:" in err and expect in err and "Traceback" not in err
+
+
+def test_missing_task_file(tmp_path, capsys):
+    assert main(["validate", str(tmp_path / "nope.yaml")]) == 2
+    assert "cannot read the task file" in capsys.readouterr().err
