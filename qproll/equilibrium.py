@@ -1,4 +1,4 @@
-"""Static equilibrium of a compliant rolling grasp (docs/mechanics.md §3, "static model").
+"""Static equilibrium of a compliant rolling grasp (docs/mechanics.md §3.7).
 
 Given anchor poses, find fingertip poses (and the object pose along its environment joint, and the support
 wrench) such that, for every finger i,
