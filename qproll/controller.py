@@ -1,0 +1,486 @@
+"""Controllers behind one interface: ``reset(obs)``, ``step(obs) → Command``, ``last_info``.
+
+* :class:`QPController`: qproll's controller. Per tick: sensing → grasp state → rate equations → one QP in
+  the joint rates (tasks and limits of :mod:`qproll.qp`) → elastic fallback if infeasible → safe hold if
+  that fails → ruckig smoothing → joint targets (commanded rates integrated to positions, as in the
+  paper).
+* :class:`FeedforwardController`: the paper's controller as a baseline, θ̇ = (Π Ω_a J)⁺ (V_o* + Π β_ext)
+  (min-norm Ω inversion, :func:`qproll.mechanics.feedforward`), open loop (V_o* = V_ff) or with its pose
+  feedback (V_o* = V_ff + K_p log(T_des T_wo⁻¹)).
+
+Feedback (docs/controller.md): the object pose error from vision, the external-wrench error and the grip
+force and contact location errors from tactile sensing, each with its gain from the task file.
+"""
+
+from __future__ import annotations
+
+import atexit
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from qproll import lie, mechanics
+from qproll.config import TaskConfig
+from qproll.errors import QprollError
+from qproll.kinematics import HandKinematics
+from qproll.plant import Command, CommandMode, Observation
+from qproll.qp.data import QPData, QPStatus, SolveResult
+from qproll.qp.elastic import ElasticProblem
+from qproll.qp.params import Sizes
+from qproll.qp.problem import QPProblem
+from qproll.qp.solvers import make_backend
+from qproll.qp.tasks import W_CENTRING, W_GRIP, W_JOINT, W_OBJECT, W_WRENCH
+from qproll.sensing import GraspSensing
+from qproll.smoothing import CommandSmoother
+from qproll.trajectory import DesiredMotion, WrenchGoal
+
+__all__ = ["Controller", "FeedforwardController", "QPController", "TickInfo", "make_controller"]
+
+# Ω_f&o counts as near-singular for the condensed form below this σ_min/σ_max; the full form is used.
+NEAR_SINGULAR_REL = 1e-9
+
+
+@dataclass
+class TickInfo:
+    """What one tick did (for logs and tests).
+
+    Attributes:
+        status: outcome (:class:`~qproll.qp.data.QPStatus`).
+        relaxed_row_names: rows the elastic solve relaxed; relaxed_rows: their number.
+        solve_time_s: solver wall time [s]; phases_s: wall time of each phase of the tick [s].
+        V_o_des: object twist aimed for (feedforward + feedback); V_o_pred: predicted by the model for the
+            commanded joint rates [rad/s, m/s].
+        normal_force_n: predicted normal force per finger at t + Δt [N].
+        friction_margin: predicted min over facets of μ_c λ_N − d·f per finger at t + Δt [N].
+        cap_margin: predicted a_f·ν − cos(γ_max − margin) per finger at t + Δt [1].
+        sigma_min: σ_min(Ω_f&o) at this tick.
+        hold_reasons, notes: why the tick held; readings replaced by older ones.
+        formulation: "condensed", "full", "feedforward" or "hold".
+    """
+
+    status: QPStatus
+    relaxed_row_names: tuple[str, ...] = ()
+    relaxed_rows: int = 0
+    solve_time_s: float = 0.0
+    phases_s: dict[str, float] = field(default_factory=dict)
+    V_o_des: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    V_o_pred: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    normal_force_n: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    friction_margin: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cap_margin: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sigma_min: float = math.nan
+    hold_reasons: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
+    formulation: str = ""
+    solver: str = ""
+
+
+class Controller(Protocol):
+    last_info: TickInfo | None
+
+    def reset(self, obs: Observation) -> None: ...
+
+    def step(self, obs: Observation) -> Command: ...
+
+
+class _Base:
+    """Shared parts: sensing, desired motion, feedback references, smoothing and the safe hold."""
+
+    def __init__(self, task: TaskConfig, kinematics: HandKinematics):
+        self.task = task
+        self.kin = kinematics
+        self.dt = 1.0 / task.loop.rate_hz
+        self.sensing = GraspSensing(task, kinematics)
+        self.n = self.sensing.n
+        jl = task.hand.joint_limits
+        self.q_min, self.q_max = kinematics.position_limits(jl.position_margin_rad)
+        nq = kinematics.nq
+        self.v_max = np.full(nq, jl.max_velocity_rad_s)
+        self.a_max = np.full(nq, jl.max_acceleration_rad_s2)
+        self.smoother = CommandSmoother(
+            self.dt, self.v_max, self.a_max, jl.max_jerk_rad_s3, self.q_min, self.q_max
+        )
+        self.smoothing = task.controller.smoothing
+        env = self.sensing.env
+        self.joint_axis = env.S[:, 0].copy() if env.kind in ("hinge", "screw") else None
+        # tracked environment-wrench component: the force along the joint axis
+        self.e_axis = np.zeros(6)
+        if env.k < 6:
+            self.e_axis[3:] = env.axis_w
+        self.wrench_goal_given = "wrench" in task.motion.model_fields_set
+        self.gains = task.controller.gains
+        self.motion: DesiredMotion | None = None
+        self.wrench_goal: WrenchGoal | None = None
+        self.t0 = 0.0
+        self.seq = 0
+        self.last_info: TickInfo | None = None
+        self.dq_cmd = np.zeros(nq)
+
+    # -- references -------------------------------------------------------------------------------
+    def reset(self, obs: Observation) -> None:
+        """Start a run at this observation: desired motion from the observed object pose, command state at
+        the measured joint positions."""
+        self.sensing.reset()
+        sensed = self.sensing.update(obs)
+        if not sensed.ok:
+            raise QprollError("cannot start: " + "; ".join(sensed.hold_reasons))
+        self.t0 = obs.t
+        self.motion = DesiredMotion(self.task.motion, self.sensing.T_wo.copy(), self.joint_axis)
+        w = self.task.motion.wrench
+        self.wrench_goal = WrenchGoal(w.target_n, w.rate_n_per_s, self.axis_force())
+        self.smoother.reset(obs.joints.q)
+        self.dq_cmd[:] = 0.0
+        self.seq = 0
+        self.last_info = None
+
+    def axis_force(self) -> float:
+        """Measured e·(−F_ext) = e·(ΣF_i + F_g) [N]: the along-axis force on the environment."""
+        s = self.sensing
+        total = s.F_w.sum(axis=0)
+        mg = s.mass_kg * np.array([0.0, 0.0, -9.81])
+        total[3:] += mg
+        return float(self.e_axis @ total)
+
+    def desired_twist(self, t: float, pose_fresh: bool, out: np.ndarray) -> None:
+        """V_o* = V_ff + K_p log(T_des T_wo⁻¹)^∨ (feedback only with a fresh pose) [rad/s, m/s]."""
+        assert self.motion is not None
+        T_des, V_ff = self.motion.sample(t)
+        out[:] = V_ff
+        if pose_fresh and self.gains.pose_kp_per_s > 0.0 and self._pose_feedback:
+            out += self.gains.pose_kp_per_s * lie.log_se3(T_des @ lie.inv_pose(self.sensing.T_wo))
+
+    _pose_feedback = True
+
+    def desired_wrench_rate(self, t: float) -> float:
+        """Ḟ* = ḟ_des + k (f_des − f_meas) with a wrench goal, else 0 (keep the present wrench) [N/s]."""
+        if not self.wrench_goal_given or self.wrench_goal is None:
+            return 0.0
+        f_des, fdot = self.wrench_goal.sample(t)
+        return fdot + self.gains.wrench_k_per_s * (f_des - self.axis_force())
+
+    # -- output -----------------------------------------------------------------------------------
+    def _command(self, obs: Observation, dtheta: np.ndarray, info: TickInfo, t_start: float) -> Command:
+        t1 = time.perf_counter()
+        notes: list[str] = []
+        if self.smoothing:
+            ok = self.smoother.step(dtheta)
+        else:
+            self.smoother.dq[:] = np.clip(dtheta, -self.v_max, self.v_max)
+            self.smoother.q[:] = np.clip(self.smoother.q + self.dt * self.smoother.dq, self.q_min, self.q_max)
+            ok = True
+        notes += self.smoother.interventions
+        mode = CommandMode.TRACK
+        if not ok:
+            info.status = QPStatus.SAFE_HOLD
+            info.hold_reasons = (*info.hold_reasons, *self.smoother.interventions)
+            mode = CommandMode.HOLD
+        self.dq_cmd[:] = self.smoother.dq
+        info.phases_s["smooth"] = time.perf_counter() - t1
+        info.phases_s["total"] = time.perf_counter() - t_start
+        self.seq += 1
+        self.last_info = info
+        return Command(obs.t, self.smoother.q.copy(), self.smoother.dq.copy(), mode, self.seq, notes)
+
+    def _hold(
+        self, obs: Observation, reasons: list[str], t_start: float, info: TickInfo | None = None
+    ) -> Command:
+        """The safe action: joint rates ramp to zero within the limits, positions stop."""
+        if info is None:
+            info = TickInfo(QPStatus.SAFE_HOLD)
+        info.status = QPStatus.SAFE_HOLD
+        info.hold_reasons = tuple(reasons)
+        info.formulation = info.formulation or "hold"
+        t1 = time.perf_counter()
+        self.smoother.hold()
+        self.dq_cmd[:] = self.smoother.dq
+        info.phases_s["smooth"] = time.perf_counter() - t1
+        info.phases_s["total"] = time.perf_counter() - t_start
+        self.seq += 1
+        self.last_info = info
+        return Command(
+            obs.t, self.smoother.q.copy(), self.smoother.dq.copy(), CommandMode.HOLD, self.seq, list(reasons)
+        )
+
+
+class QPController(_Base):
+    """qproll's per-tick QP controller (module docstring).
+
+    Args:
+        task: the task.
+        kinematics: the hand model in the plant's joint order.
+        solver: backend name (default: the task's ``controller.solver.name``).
+        assembly: "numpy" (reference), "compiled" or "auto" (default: the task's ``controller.assembly``).
+        formulation: "condensed" (QP in θ̇; the full form only near singular grasps) or "full" (always).
+    """
+
+    def __init__(
+        self,
+        task: TaskConfig,
+        kinematics: HandKinematics,
+        solver: str | None = None,
+        assembly: str | None = None,
+        formulation: str = "condensed",
+    ):
+        super().__init__(task, kinematics)
+        cfg = task.controller
+        env = self.sensing.env
+        self.sizes = Sizes(self.n, kinematics.nq, env.k, cfg.friction.facets)
+        self.problem = QPProblem(
+            self.sizes, self.sensing.finger_names, self.q_min, self.q_max, self.v_max, self.a_max, self.dt
+        )
+        self._set_constants()
+        name = solver or cfg.solver.name
+        self.solver_name = name
+        self._mk = lambda: make_backend(name, cfg.solver.tolerance, cfg.solver.time_limit_s)
+        self.backend = self._mk()
+        self.elastic_backend = self._mk()
+        self._full_backend = None
+        self._full_elastic = None
+        self.formulation = formulation
+        self.assembly = assembly or cfg.assembly
+        self.assembly_note = ""
+        if self.assembly in ("auto", "compiled"):
+            from qproll.qp import codegen
+
+            assembler, self.assembly_note = codegen.make_assembler(
+                self.problem, required=self.assembly == "compiled"
+            )
+            if assembler is not None:
+                self.problem.assembler = assembler
+        self._recorder: _QPRecorder | None = None
+        self._V_des = np.zeros(6)
+
+    # -- constants -------------------------------------------------------------------------------
+    def _set_constants(self) -> None:
+        P, cfg, fingers = self.problem.P, self.task.controller, self.task.hand.fingers
+        w = cfg.weights
+        P.w[W_OBJECT], P.w[W_WRENCH], P.w[W_JOINT] = w.object_twist, w.wrench_rate, w.joint_rate
+        P.w[W_GRIP], P.w[W_CENTRING] = w.grip_force, w.contact_centring
+        P.gain[:] = (cfg.gains.grip_force_k_per_s, cfg.gains.centring_k_per_s)
+        m = cfg.friction.facets
+        P.mu_c[0] = (1.0 - cfg.friction.margin) * cfg.friction.mu * math.cos(math.pi / m)
+        P.fn_bounds[:] = (cfg.normal_force.min_n, cfg.normal_force.max_n)
+        P.f_target[:] = cfg.normal_force.target_n
+        for i, f in enumerate(fingers):
+            P.cos_cap[i] = math.cos(max(f.fingertip.cap_half_angle_rad - cfg.cap_margin_rad, 0.0))
+            P.axis_f[i] = f.fingertip.dome_axis
+            P.nu_target[i] = f.fingertip.dome_axis
+            P.radius[i] = f.fingertip.radius_m
+            P.X_max[i, :3] = f.flexure.max_rotation_rad
+            P.X_max[i, 3:] = f.flexure.max_translation_m
+        env = self.sensing.env
+        P.S[:] = env.S
+        P.N[:] = env.N
+        P.e_axis[:] = self.e_axis
+
+    # -- recording -------------------------------------------------------------------------------
+    def record_qp(self, path: str | Path | None) -> None:
+        """Record every tick's hard QP (and its solution) to ``path`` (one npz, written when the run
+        ends, at exit, or by :meth:`close`); ``None`` stops recording and writes what was recorded."""
+        if self._recorder is not None:
+            self._recorder.flush()
+            self._recorder = None
+        if path is not None:
+            self._recorder = _QPRecorder(Path(path), self.problem)
+
+    def close(self) -> None:
+        if self._recorder is not None:
+            self._recorder.flush()
+
+    # -- the tick -----------------------------------------------------------------------------------
+    def _fill_params(self, terms: list[mechanics.FingerTerms], t: float, pose_fresh: bool) -> None:
+        P, s = self.problem.P, self.sensing
+        for i, ft in enumerate(terms):
+            P.K[i], P.W[i], P.C[i], P.S_o[i] = ft.K, ft.W, ft.C, ft.S_o
+            P.p[i], P.nrm[i], P.f[i] = ft.p, ft.n, ft.f
+            P.R_f[i] = s.T_wf[i, :3, :3]
+            P.nu[i] = s.nu[i]
+            P.B[i] = _tangent_basis(ft.n)
+            # J_l⁻¹(X) Ad_{T_f0w} = K_spr⁻¹ Ad_{T_f0w}⁻ᵀ K_w (K_w = Ad_{T_f0w}ᵀ K_spr J_l⁻¹ Ad_{T_f0w})
+            P.JinvAd[i] = np.linalg.solve(s.K_spr[i], np.linalg.solve(ft.Ad_f0w.T, ft.K))
+            P.X[i] = ft.X
+            R_o, t_o = s.T_wo[:3, :3], s.T_wo[:3, 3]
+            g, grad = s.surface.usable_margin(R_o.T @ (ft.p - t_o))
+            P.g_surf[i] = g if math.isfinite(g) else 1e3
+            P.gradg_w[i] = R_o @ grad if math.isfinite(g) else 0.0
+        P.J[:] = self.kin.J
+        self.desired_twist(t, pose_fresh, self._V_des)
+        P.V_des[:] = self._V_des
+        P.Fdot_des[0] = self.desired_wrench_rate(t)
+        P.Fdot_axis[:] = 0.0
+
+    def step(self, obs: Observation) -> Command:
+        t_start = time.perf_counter()
+        info = TickInfo(QPStatus.OPTIMAL, solver=self.solver_name)
+        sensed = self.sensing.update(obs)
+        info.notes = tuple(sensed.notes)
+        if not sensed.ok:
+            return self._hold(obs, sensed.hold_reasons, t_start, info)
+        try:
+            state = self.sensing.grasp_state()
+            terms = mechanics.finger_terms(state)
+            system = mechanics.assemble(state, terms=terms)
+        except (QprollError, np.linalg.LinAlgError, ValueError) as e:
+            return self._hold(obs, [f"grasp model failed: {e}"], t_start, info)
+        t_phys = time.perf_counter()
+        info.phases_s["sense_physics"] = t_phys - t_start
+        sv = np.linalg.svd(system.Omega_fo, compute_uv=False)
+        info.sigma_min = float(sv[-1])
+        self._fill_params(terms, obs.t - self.t0, sensed.pose_fresh)
+        info.V_o_des = self._V_des.copy()
+        near_singular = sv[-1] < NEAR_SINGULAR_REL * sv[0]
+        use_full = self.formulation == "full" or near_singular
+        try:
+            hard = self.problem.assemble(system, self.sensing.kin.q, self.dq_cmd)
+            if use_full:
+                hard = self.problem.assemble_full(system)
+        except np.linalg.LinAlgError:
+            use_full = True
+            hard = self.problem.assemble_full(system)
+        if not self.problem.acceleration_ok:
+            info.notes = (*info.notes, "acceleration limit gave way to a position/velocity limit")
+        t_asm = time.perf_counter()
+        info.phases_s["assemble"] = t_asm - t_phys
+        info.formulation = "full" if use_full else "condensed"
+        backend, el_backend, elastic = self._backends(use_full)
+        res = backend.solve(hard)
+        info.solve_time_s = res.solve_time_s
+        solved_qp, x = hard, res.x
+        if res.status is QPStatus.INFEASIBLE:
+            eq = elastic.fill(hard)
+            res_e = el_backend.solve(eq)
+            info.solve_time_s += res_e.solve_time_s
+            if res_e.status is QPStatus.OPTIMAL:
+                info.status = QPStatus.RELAXED
+                names = elastic.relaxed_rows(res_e.x)
+                info.relaxed_row_names, info.relaxed_rows = tuple(names), len(names)
+                solved_qp, x = eq, res_e.x
+                res = res_e
+        info.phases_s["solve"] = time.perf_counter() - t_asm
+        if self._recorder is not None:
+            self._recorder.add(hard if not use_full else None, res, info)
+        if res.status is not QPStatus.OPTIMAL or not np.all(np.isfinite(x)):
+            why = f"QP {res.status.value}" + (f" ({res.message})" if res.message else "")
+            if res.status is QPStatus.INFEASIBLE:
+                why += "; the elastic QP failed too"
+            return self._hold(obs, [why], t_start, info)
+        nq = self.sizes.nq
+        dtheta = x[:nq].copy()
+        xp = x[: self.sizes.nx] if use_full else self.problem.predict(dtheta)
+        self._predictions(info, xp, dtheta, solved_qp if not use_full else None)
+        return self._command(obs, dtheta, info, t_start)
+
+    def _backends(self, full: bool):
+        if not full:
+            return self.backend, self.elastic_backend, self.problem.elastic
+        if self._full_backend is None:
+            self._full_backend = self._mk()
+            self._full_elastic = (
+                self._mk(),
+                ElasticProblem(self.problem.full_qp, self.problem.elastic.soft, self.problem.row_names),
+            )
+        return self._full_backend, self._full_elastic[0], self._full_elastic[1]
+
+    def _predictions(self, info: TickInfo, x: np.ndarray, dtheta: np.ndarray, qp: QPData | None) -> None:
+        """Predicted V_o and the per-finger margins at t + Δt, from the limit rows at the solution."""
+        s, P, prob = self.sizes, self.problem.P, self.problem
+        info.V_o_pred = P.S @ x[s.zeta]
+        hard = prob.hard
+        Cx = hard.C @ dtheta if qp is not None else None
+        n, m = s.n, s.facets
+        fn, fm, cm = np.zeros(n), np.zeros(n), np.zeros(n)
+        lim_rows = {b[0]: slice(b[1], b[2]) for b in hard.layout.ineq_rows}
+        if Cx is None:  # full form: evaluate the rows on x
+            Cx = prob.full_qp.C @ x
+            l, u = prob.full_qp.l, prob.full_qp.u
+        else:
+            l, u = hard.l, hard.u
+        fr, nr, cr = lim_rows["friction"], lim_rows["normal_force"], lim_rows["sensing_cap"]
+        for i in range(n):
+            rows = slice(fr.start + i * m, fr.start + (i + 1) * m)
+            fm[i] = float(np.min(u[rows] - Cx[rows]))
+            fn[i] = P.fn_bounds[0] - l[nr.start + i] + Cx[nr.start + i]
+            cm[i] = Cx[cr.start + i] - l[cr.start + i]
+        info.normal_force_n, info.friction_margin, info.cap_margin = fn, fm, cm
+
+
+def _tangent_basis(n: np.ndarray) -> np.ndarray:
+    from qproll.contact import tangent_basis
+
+    return tangent_basis(n)
+
+
+class FeedforwardController(_Base):
+    """The paper's Ω-inversion controller (module docstring), with or without its pose feedback."""
+
+    def __init__(self, task: TaskConfig, kinematics: HandKinematics, feedback: bool = False):
+        super().__init__(task, kinematics)
+        self._pose_feedback = feedback
+        self._V_des = np.zeros(6)
+
+    def step(self, obs: Observation) -> Command:
+        t_start = time.perf_counter()
+        info = TickInfo(QPStatus.OPTIMAL, formulation="feedforward", solver="none")
+        sensed = self.sensing.update(obs)
+        info.notes = tuple(sensed.notes)
+        if not sensed.ok:
+            return self._hold(obs, sensed.hold_reasons, t_start, info)
+        self.desired_twist(obs.t - self.t0, sensed.pose_fresh, self._V_des)
+        info.V_o_des = self._V_des.copy()
+        try:
+            state = self.sensing.grasp_state()
+            dtheta = mechanics.feedforward(state, self._V_des, self.kin.J)
+        except (QprollError, np.linalg.LinAlgError, ValueError) as e:
+            return self._hold(obs, [f"feedforward failed: {e}"], t_start, info)
+        info.phases_s["solve"] = time.perf_counter() - t_start
+        if not np.all(np.isfinite(dtheta)):
+            return self._hold(obs, ["feedforward returned non-finite joint rates"], t_start, info)
+        return self._command(obs, dtheta, info, t_start)
+
+
+class _QPRecorder:
+    """Collects the hard condensed QP of every tick; :meth:`flush` writes one npz with the ticks stacked
+    (keys H, g, C, l, u, lb, ub: (T, …); x: solution or NaN; x_prev: the warm start; status; plus the
+    layout, row names and soft rows so the elastic twin can be rebuilt)."""
+
+    def __init__(self, path: Path, problem: QPProblem):
+        self.path = path
+        self.problem = problem
+        self.rows: list[dict[str, np.ndarray]] = []
+        self._x_prev = np.zeros(problem.sizes.nq)
+        self._flushed = 0
+        atexit.register(self.flush)
+
+    def add(self, qp: QPData | None, res: SolveResult, info: TickInfo) -> None:
+        if qp is None:
+            return  # full-form ticks are not part of the condensed benchmark set
+        d = qp.arrays()
+        nq = self.problem.sizes.nq
+        x = res.x[:nq].copy() if res.status is QPStatus.OPTIMAL else np.full(nq, np.nan)
+        d["x"] = x
+        d["x_prev"] = self._x_prev.copy()
+        d["status"] = np.array(info.status.value)
+        self.rows.append(d)
+        if np.all(np.isfinite(x)):
+            self._x_prev = x
+
+    def flush(self) -> None:
+        if not self.rows or len(self.rows) == self._flushed:
+            return
+        out = {k: np.stack([r[k] for r in self.rows]) for k in self.rows[0]}
+        out.update(self.problem.layout_dict())
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(self.path, **out)
+        self._flushed = len(self.rows)
+
+
+def make_controller(task: TaskConfig, kinematics: HandKinematics) -> QPController | FeedforwardController:
+    """The controller the task asks for (``controller.kind``)."""
+    kind = task.controller.kind
+    if kind == "qp":
+        return QPController(task, kinematics)
+    return FeedforwardController(task, kinematics, feedback=kind == "feedforward+feedback")

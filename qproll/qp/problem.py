@@ -1,0 +1,151 @@
+"""The per-task QP: tasks, limits, parameters, the preallocated hard/elastic/full problems.
+
+:class:`QPProblem` is built once per task. Each tick the caller fills :attr:`QPProblem.P` (the
+parameter views) and calls :meth:`QPProblem.assemble` with the mechanics' rate system; the hard condensed
+QP (decision variable θ̇) is then in :attr:`QPProblem.hard`, its elastic twin is filled on demand, and the
+full formulation (decision variable x with E1–E6 as equalities) is available for reference and for
+near-singular grasps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from qproll.mechanics import RateSystem
+from qproll.qp import assembly
+from qproll.qp.data import Layout, QPData
+from qproll.qp.elastic import ElasticProblem
+from qproll.qp.limits import (
+    JointAccelerationLimit,
+    JointPositionLimit,
+    JointVelocityLimit,
+    Limit,
+    box_bounds,
+    default_limits,
+)
+from qproll.qp.params import ParamLayout, Sizes
+from qproll.qp.tasks import Task, default_tasks
+
+__all__ = ["QPProblem"]
+
+
+class NumpyAssembler:
+    """The reference assembly: :func:`qproll.qp.assembly.condensed` on float parameters."""
+
+    name = "numpy"
+
+    def __init__(self, tasks: list[Task], limits: list[Limit]):
+        self.tasks, self.limits = tasks, limits
+
+    def __call__(self, P, qp: QPData) -> None:
+        H, g, C, l, u = assembly.condensed(P, self.tasks, self.limits)
+        qp.H[:] = H
+        qp.g[:] = g
+        qp.C[:] = C
+        qp.l[:] = l
+        qp.u[:] = u
+
+
+class QPProblem:
+    """Everything the controller's QP needs, allocated once.
+
+    Args:
+        sizes: structure (fingers, joints, object dofs, facets).
+        finger_names: for row names.
+        q_min, q_max: joint position limits (already shrunk by any margin) [rad].
+        v_max, a_max: joint velocity and acceleration limits [rad/s, rad/s²].
+        dt: control period Δt [s].
+        tasks, limits: the objective terms and row limits (default: all of them).
+    """
+
+    def __init__(
+        self,
+        sizes: Sizes,
+        finger_names: Sequence[str],
+        q_min: np.ndarray,
+        q_max: np.ndarray,
+        v_max: np.ndarray,
+        a_max: np.ndarray,
+        dt: float,
+        tasks: list[Task] | None = None,
+        limits: list[Limit] | None = None,
+    ):
+        self.sizes = sizes
+        self.finger_names = list(finger_names)
+        self.param_layout = ParamLayout(sizes)
+        self.P = self.param_layout.numeric()
+        self.P.dt[0] = dt
+        assembly.init_condensation_map(self.P)
+        self.tasks = default_tasks(sizes) if tasks is None else tasks
+        self.limits = default_limits(sizes, self.finger_names) if limits is None else limits
+        blocks, names, soft, r = [], [], [], 0
+        for lim in self.limits:
+            blocks.append((lim.name, r, r + lim.n_rows))
+            names += lim.row_names
+            if lim.soft:
+                soft += range(r, r + lim.n_rows)
+            r += lim.n_rows
+        self.row_names = names
+        self.n_in = r
+        nq = sizes.nq
+        self.hard = QPData(nq, 0, r, Layout(variables=[("dtheta", 0, nq)], ineq_rows=blocks))
+        self.elastic = ElasticProblem(self.hard, np.array(soft, dtype=np.intp), names)
+        full_layout = Layout(
+            variables=sizes.variable_blocks(),
+            eq_rows=[
+                ("rate_equations", 0, 6 * sizes.n + 6),
+                ("flexure_rate", 6 * sizes.n + 6, 12 * sizes.n + 6),
+            ],
+            ineq_rows=blocks,
+        )
+        self.full_qp = QPData(sizes.nx, 12 * sizes.n + 6, r, full_layout)
+        self.joint_position = JointPositionLimit(q_min, q_max, dt)
+        self.joint_velocity = JointVelocityLimit(np.broadcast_to(v_max, (nq,)).astype(float))
+        self.joint_acceleration = JointAccelerationLimit(np.broadcast_to(a_max, (nq,)).astype(float), dt)
+        self.assembler = NumpyAssembler(self.tasks, self.limits)
+        self.x_pred = np.zeros(sizes.nx)
+        self.acceleration_ok = True
+
+    @property
+    def dt(self) -> float:
+        return float(self.P.dt[0])
+
+    def assemble(self, system: RateSystem, q: np.ndarray, dq_prev: np.ndarray) -> QPData:
+        """Condensation map, hard condensed QP and joint bounds at this tick (parameters already set)."""
+        assembly.condensation_map(self.P, system)
+        self.assembler(self.P, self.hard)
+        self.acceleration_ok = box_bounds(
+            self.joint_position,
+            self.joint_velocity,
+            self.joint_acceleration,
+            q,
+            dq_prev,
+            self.hard.lb,
+            self.hard.ub,
+        )
+        return self.hard
+
+    def assemble_full(self, system: RateSystem) -> QPData:
+        """The full formulation at this tick (call after :meth:`assemble`, whose joint bounds it reuses)."""
+        q = self.full_qp
+        assembly.full(self.P, system, self.tasks, self.limits, q)
+        q.lb[:] = -np.inf
+        q.ub[:] = np.inf
+        q.lb[: self.sizes.nq] = self.hard.lb
+        q.ub[: self.sizes.nq] = self.hard.ub
+        return q
+
+    def predict(self, dtheta: np.ndarray) -> np.ndarray:
+        """x = M θ̇ + m₀: every physics rate implied by the joint rates (a view, overwritten next call)."""
+        np.matmul(self.P.Mmap, dtheta, out=self.x_pred)
+        self.x_pred += self.P.m0
+        return self.x_pred
+
+    def layout_dict(self) -> dict[str, np.ndarray]:
+        """Variable/row layout of the hard QP, npz-compatible, with per-row names."""
+        d = self.hard.layout.to_dict()
+        d["row_names"] = np.array(self.row_names, dtype=str)
+        d["soft_rows"] = self.elastic.soft.copy()
+        return d
