@@ -163,3 +163,16 @@ def test_paper_order():
     assert np.allclose(lie.matrix_to_paper_order(M) @ lie.to_paper_order(V), lie.to_paper_order(M @ V))
     with pytest.raises(ValueError):
         lie.to_paper_order(V, kind="screw")
+
+
+@settings(max_examples=60, deadline=None)
+@given(vec6, st.floats(1e-9, 1.0))
+def test_left_jacobian_closed_form_vs_series_random(X, scale):
+    """Random X at random scales (through the Taylor branch near 0): closed forms vs the series."""
+    X = X * scale
+    J = lie.left_jacobian_se3(X)
+    Jser = series_left_jacobian(lie.ad(X))
+    assert np.abs(J - Jser).max() < JL_TOL * max(1.0, np.abs(Jser).max()), "J_l vs series"
+    assert np.abs(lie.left_jacobian_se3_inv(X) @ J - np.eye(6)).max() < JL_TOL * max(
+        1.0, np.abs(J).max() ** 2
+    )

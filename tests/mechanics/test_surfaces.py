@@ -202,3 +202,13 @@ def test_degenerate_closest_point():
         Sphere(0.04).closest_point(np.zeros(3))
     with pytest.raises(ContactError):
         Cylinder(0.04).closest_point(np.array([0.0, 0.0, 0.3]))
+
+
+def test_ellipsoid_matches_generic_implicit_search(rng):
+    e = Ellipsoid([0.05, 0.035, 0.025])
+    generic = ImplicitSurface(e.phi, e.grad, e.hess)
+    for _ in range(10):
+        c = rng.normal(size=3) * 0.06
+        if e.phi(c) < 0.2:  # the generic search is meant for points outside or near the surface
+            continue
+        assert np.allclose(e.closest_point(c), generic.closest_point(c), atol=1e-12)
