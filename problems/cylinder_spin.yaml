@@ -6,7 +6,7 @@ description: >
 hand:
   model_file: ../sim/models/qphand/qphand.xml
   base_pose: {position_m: [0.0, 0.0, 0.06]}
-  servo: {kp_nm_per_rad: 6.0, kd_nms_per_rad: 0.08, gravity_compensation: true}
+  servo: {kp_nm_per_rad: 20.0, kd_nms_per_rad: 0.2, gravity_compensation: true}
   fingers:
     - &finger
       name: f0

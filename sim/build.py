@@ -30,7 +30,7 @@ from qproll.config import TaskConfig
 __all__ = ["SceneIndex", "build_model", "build_spec", "object_inertia"]
 
 # Contact-solver settings shared by the dome and the object (docs/sim.md §Contacts).
-IMPRATIO = 10.0
+IMPRATIO = 1000.0
 # Rotor-like inertia added to the flexure hinges [kg·m²]: raises the tip's rotational inertia so the
 # (explicitly integrated) rotational flexure modes stay stable at a 1 ms step (docs/sim.md §Stability).
 TIP_HINGE_ARMATURE = 2e-6
@@ -221,7 +221,7 @@ def _add_object(spec: mujoco.MjSpec, task: TaskConfig, solref: list[float]) -> N
             type=mujoco.mjtEq.mjEQ_JOINT,
             name1="object_hinge",
             name2="object_slide",
-            data=[0.0, 1.0 / env.pitch_m_per_rad, 0, 0, 0, *[0.0] * 6],
+            data=[0.0, 1.0 / env.pitch_m_per_rad, 0.0, 0.0, 0.0, *[0.0] * 7],
         )
 
 
@@ -239,15 +239,20 @@ def _add_fingertip(spec: mujoco.MjSpec, task: TaskConfig, i: int, solref: list[f
     tip.inertia = [0.4 * m * r * r] * 3
     tip.gravcomp = 0.0
     J = mujoco.mjtJoint
-    for k, ax in enumerate(np.eye(3)):
-        tip.add_joint(name=f"{fc.name}_flex_s{k}", type=J.mjJNT_SLIDE, axis=ax.tolist(), limited=0)
-    for k, ax in enumerate(np.eye(3)):
+    # Every joint attribute is set explicitly: the hand's default classes must not leak into the flexure.
+    for k in range(6):
+        slide = k < 3
         tip.add_joint(
-            name=f"{fc.name}_flex_r{k}",
-            type=J.mjJNT_HINGE,
-            axis=ax.tolist(),
+            name=f"{fc.name}_flex_{'s' if slide else 'r'}{k % 3}",
+            type=J.mjJNT_SLIDE if slide else J.mjJNT_HINGE,
+            axis=np.eye(3)[k % 3].tolist(),
+            pos=[0.0, 0.0, 0.0],
             limited=0,
-            armature=TIP_HINGE_ARMATURE,
+            armature=0.0 if slide else TIP_HINGE_ARMATURE,
+            damping=0.0,
+            stiffness=0.0,
+            frictionloss=0.0,
+            springref=0.0,
         )
     tip.add_geom(
         name=f"{fc.name}_dome",
@@ -263,7 +268,8 @@ def _add_fingertip(spec: mujoco.MjSpec, task: TaskConfig, i: int, solref: list[f
     )
     # Flexure damping D = damping_s·K on the joint velocities: one fixed tendon per eigenvector of K.
     lam, V = np.linalg.eigh(fc.flexure.stiffness.K())
-    names = [f"{fc.name}_flex_s{k}" for k in range(3)] + [f"{fc.name}_flex_r{k}" for k in range(3)]
+    # K's coordinates are (ω, v): hinges first, then slides (the joints themselves are slides first).
+    names = [f"{fc.name}_flex_r{k}" for k in range(3)] + [f"{fc.name}_flex_s{k}" for k in range(3)]
     for k in range(6):
         if fc.flexure.damping_s == 0.0:
             break

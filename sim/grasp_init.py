@@ -3,10 +3,11 @@
 Route (docs/sim.md §Initial grasp):
 
 1. Hand joints: ``initial_grasp.joint_angles_rad`` as given, or inverse kinematics on the MuJoCo model
-   placing each rest dome centre at c = p + (r − δ) n, where p, n are the contact point on the object
-   and its outward normal and δ = f_grip · nᵀ(C_flex + J kp⁻¹ Jᵀ) n is the normal compression (flexure
-   plus servo compliance) that produces the grip force ``grip_force_n``. Fingers with more than three
-   joints also align the dome axis with −n, at a lower weight.
+   placing each rest dome centre at c = p + r n − (C_flex + C_servo) f n, where p, n are the contact point
+   on the object and its outward normal, f = ``grip_force_n``, C_flex = R (K⁻¹)_tt Rᵀ the flexure's and
+   C_servo = J kp⁻¹ Jᵀ the servos' compliance at the dome centre: after both yield to the grip force, the
+   dome touches p. Fingers with more than three joints also align the dome axis with −n, at a lower
+   weight. The joints start deflected by kp⁻¹ Jᵀ f n (the servos' static yield).
 2. Flexure coordinates: each tip is translated (no rotation) out of the object along the contact normal
    until it just touches, so the initial contact force is the flexure's, without an impact.
 3. The plant then settles the scene for ``settle_s`` with the servos holding the joint angles.
@@ -107,7 +108,8 @@ def solve_grasp_ik(
 ) -> np.ndarray:
     """Joint angles placing each rest frame f0 at ``centres`` (n×3 [m]) — damped least squares with
     joint limits — and, for fingers with more than 3 joints, the dome axis (z of {f0}) along −normal
-    (error weighted by ``axis_weight`` [m/rad]). Flexure coordinates are held at zero."""
+    (error weighted by ``axis_weight`` [m/rad]). Stops when no joint moves by more than 1e-11 rad in an
+    iteration. Flexure coordinates are held at zero."""
     q = np.clip(q0.astype(float).copy(), idx.joint_range[:, 0], idx.joint_range[:, 1])
     jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     cols = [_finger_joint_columns(m, idx, i) for i in range(idx.n_fingers)]
@@ -133,27 +135,30 @@ def solve_grasp_ik(
                 J, e = Jp, e_p
             dq = J.T @ np.linalg.solve(J @ J.T + 1e-8 * np.eye(J.shape[0]), e)
             q[cols[i]] += np.clip(dq, -0.2, 0.2)
-            worst = max(worst, float(np.linalg.norm(e_p)))
+            worst = max(worst, float(np.abs(dq).max()))
         q = np.clip(q, idx.joint_range[:, 0], idx.joint_range[:, 1])
-        if worst < 1e-10:
+        if worst < 1e-11:
             break
     d.qpos[idx.hand_qpos_adr] = q
     mujoco.mj_kinematics(m, d)
     return q
 
 
-def _normal_compliance(m: mujoco.MjModel, d: mujoco.MjData, idx: SceneIndex, i: int, n: np.ndarray) -> float:
-    """nᵀ(C_flex + J kp⁻¹ Jᵀ)n [m/N]: compliance along n of flexure i plus its finger's servos."""
+def _compliance(
+    m: mujoco.MjModel, d: mujoco.MjData, idx: SceneIndex, i: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(C_flex, C_servo) of finger i at the current joint angles, 3×3 in {w} [m/N]: displacement of the
+    dome centre under a force through it, from the flexure (R (K⁻¹)_tt Rᵀ) and from the servos
+    (J kp⁻¹ Jᵀ, J the dome centre's positional Jacobian); and the Jacobian J itself (3×n_finger)."""
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
     b = int(idx.tip_body[i])
     R_wf0 = d.xmat[b].reshape(3, 3)  # flexure coordinates are zero here
-    Ctt = np.linalg.inv(idx.K[i])[3:, 3:]
-    n_f0 = R_wf0.T @ n
+    C_flex = R_wf0 @ np.linalg.inv(idx.K[i])[3:, 3:] @ R_wf0.T
     jacp = np.zeros((3, m.nv))
     mujoco.mj_jacBody(m, d, jacp, None, b)
     Jp = jacp[:, idx.hand_dof_adr[_finger_joint_columns(m, idx, i)]]
-    return float(n_f0 @ Ctt @ n_f0 + (n @ Jp) @ (Jp.T @ n) / idx.kp)
+    return C_flex, Jp
 
 
 def _touch(m: mujoco.MjModel, d: mujoco.MjData, idx: SceneIndex, passes: int = 3) -> None:
@@ -189,14 +194,27 @@ def place_grasp(m: mujoco.MjModel, d: mujoco.MjData, idx: SceneIndex, task: Task
             )
         d.qpos[idx.hand_qpos_adr] = q
     else:
+        # Command the joints so that, after the servos and flexures yield to the grip force f·n, each
+        # dome touches its target: rest centre = p + r n − (C_flex + C_servo) f n.
         p, n = contact_targets(task)
-        q = np.mean(idx.joint_range, axis=1)
+        f = ig.grip_force_n
         r = idx.radius[:, None]
-        q = solve_grasp_ik(m, d, idx, p + r * n, n, q)
-        delta = np.array(
-            [ig.grip_force_n * _normal_compliance(m, d, idx, i, n[i]) for i in range(idx.n_fingers)]
-        )
-        q = solve_grasp_ik(m, d, idx, p + (r - delta[:, None]) * n, n, q)
+        q = solve_grasp_ik(m, d, idx, p + r * n, n, np.mean(idx.joint_range, axis=1))
+        for _ in range(2):
+            shift = np.zeros_like(p)
+            for i in range(idx.n_fingers):
+                C_flex, Jp = _compliance(m, d, idx, i)
+                shift[i] = (C_flex + Jp @ Jp.T / idx.kp) @ (f * n[i])
+            q = solve_grasp_ik(m, d, idx, p + r * n - shift, n, q)
+        # Start from the yielded state: joints deflected by kp⁻¹ Jᵀ f n, so only the flexure is left to
+        # compress (by _touch), and the settling starts near equilibrium.
+        q_cmd = q.copy()
+        for i in range(idx.n_fingers):
+            _, Jp = _compliance(m, d, idx, i)
+            cols = _finger_joint_columns(m, idx, i)
+            q[cols] += Jp.T @ (f * n[i]) / idx.kp
+        d.qpos[idx.hand_qpos_adr] = q
+        q = q_cmd
     _touch(m, d, idx)
     d.ctrl[idx.actuator_id] = q
     mujoco.mj_forward(m, d)

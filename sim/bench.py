@@ -1,0 +1,154 @@
+"""Benchmarks of the plant alone: real-time factor under scripted joint targets, and the stable range of
+flexure stiffness at the task's time step and integrator.
+
+The script (:class:`RollingScript`) needs no controller: the joint targets that carry every anchor's
+rest point around the object's axis by an angle α are solved once by inverse kinematics on a grid of α and
+interpolated, so the anchors move tangentially and the domes roll the object.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import mujoco
+import numpy as np
+
+from qproll.config import StiffnessConfig, TaskConfig
+from qproll.plant import Command
+from sim.grasp_init import solve_grasp_ik
+from sim.plant import SimPlant
+
+__all__ = ["RollingScript", "bench_sim", "stiffness_is_stable"]
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    a = axis / np.linalg.norm(axis)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+
+
+class RollingScript:
+    """Joint targets q(α) that rotate the commanded rest points of all domes about the object axis by α.
+
+    Built from a plant that has been reset (its servo targets are the grasp). The axis is the
+    environment joint's (hinge, screw, prismatic) or, for a free object, the object's z axis through its
+    centre. α(t) = amplitude · sin(2π t / period); targets are interpolated linearly on a grid of
+    ``n_grid`` angles. For a screw the rest points also advance along the axis by pitch·α.
+    """
+
+    def __init__(self, plant: SimPlant, amplitude_rad: float = 0.3, period_s: float = 4.0, n_grid: int = 41):
+        m, idx = plant.model, plant.index
+        d = mujoco.MjData(m)
+        mujoco.mj_copyData(d, m, plant.data)
+        q0 = plant.data.ctrl[idx.actuator_id].copy()
+        d.qpos[idx.hand_qpos_adr] = q0
+        for a in idx.flex_qpos_adr:
+            d.qpos[a : a + 6] = 0.0
+        mujoco.mj_kinematics(m, d)
+        rest = np.array([d.xpos[b] for b in idx.tip_body])
+        if idx.env_type == "free":
+            R_wo = d.xmat[idx.object_body].reshape(3, 3)
+            axis, point = R_wo[:, 2].copy(), d.xpos[idx.object_body].copy()
+        else:
+            axis, point = np.asarray(idx.env_axis, dtype=float), np.asarray(idx.env_point, dtype=float)
+        pitch = plant.task.object.environment.pitch_m_per_rad if idx.env_type == "screw" else 0.0
+        # each rest point's dome axis (for fingers with more than 3 joints) turns with it
+        normals = np.array([-d.xmat[b].reshape(3, 3)[:, 2] for b in idx.tip_body])
+        self.angles = np.linspace(-amplitude_rad, amplitude_rad, n_grid)
+        self.table = np.zeros((n_grid, len(q0)))
+        mid = n_grid // 2
+        q = q0.copy()
+        # solve outward from α = 0 so each solve starts next to its neighbour
+        for order in (range(mid, n_grid), range(mid, -1, -1)):
+            q = q0.copy()
+            for k in order:
+                R = _rotation(axis, self.angles[k])
+                c = (rest - point) @ R.T + point + pitch * self.angles[k] * axis
+                q = solve_grasp_ik(m, d, idx, c, normals @ R.T, q)
+                self.table[k] = q
+        self.amplitude_rad = amplitude_rad
+        self.period_s = period_s
+
+    def alpha(self, t: float) -> float:
+        """Commanded rotation of the rest points at time ``t`` [rad]."""
+        return self.amplitude_rad * math.sin(2.0 * math.pi * t / self.period_s)
+
+    def __call__(self, t: float) -> np.ndarray:
+        """Joint targets at time ``t`` since the script started [rad]."""
+        a = self.alpha(t)
+        return np.array([np.interp(a, self.angles, self.table[:, j]) for j in range(self.table.shape[1])])
+
+
+def bench_sim(
+    task: TaskConfig, seconds: float = 5.0, sensors: bool = True, tick_s: float | None = None
+) -> dict:
+    """Real-time factor of the plant alone (no controller) under :class:`RollingScript` targets.
+
+    Per control tick (``tick_s``, default 1/loop.rate_hz): ``write`` the scripted target, ``step``, and
+    (with ``sensors``) ``read`` the observation. The script is precomputed, so it costs only a table
+    look-up. Returns simulated seconds, wall seconds, ``real_time_factor`` (simulated time per wall-clock
+    second), µs per physics step, and the MuJoCo warnings seen.
+    """
+    plant = SimPlant(task, sensors=sensors)
+    plant.reset()
+    script = RollingScript(plant)
+    tick = tick_s if tick_s is not None else 1.0 / task.loop.rate_hz
+    n_ticks = max(1, round(seconds / tick))
+    targets = np.array([script(k * tick) for k in range(n_ticks)])
+    dq = np.zeros(targets.shape[1])
+    t_sim0 = plant.time
+    w0 = time.perf_counter()
+    for k in range(n_ticks):
+        plant.write(Command(t=plant.time, q_des=targets[k], dq_des=dq))
+        plant.step(tick)
+        if sensors:
+            plant.read()
+    wall = time.perf_counter() - w0
+    sim_s = plant.time - t_sim0
+    steps = round(sim_s / plant.model.opt.timestep)
+    return {
+        "task": task.name,
+        "sensors": sensors,
+        "flexure_backend": plant.flexure.name,
+        "simulated_s": sim_s,
+        "wall_s": wall,
+        "real_time_factor": sim_s / wall,
+        "us_per_physics_step": 1e6 * wall / max(steps, 1),
+        "warnings": plant.warnings(),
+    }
+
+
+def stiffness_is_stable(
+    task: TaskConfig, rotational_nm_per_rad: float, translational_n_per_m: float, seconds: float = 1.0
+) -> bool:
+    """True when the task's grasp with isotropic flexure stiffness (kr, kt) runs ``seconds`` of the rolling
+    script without a MuJoCo warning, a non-finite state, or a fingertip that flies off (deflection beyond
+    0.5 rad or 10 mm)."""
+    t = task.model_copy(deep=True)
+    t._base_dir = task._base_dir
+    for f in t.hand.fingers:
+        f.flexure.stiffness = StiffnessConfig(
+            rotational_nm_per_rad=[rotational_nm_per_rad] * 3,
+            translational_n_per_m=[translational_n_per_m] * 3,
+        )
+    plant = SimPlant(t, sensors=False, track_slip=False)
+    try:
+        plant.reset()
+        script = RollingScript(plant, n_grid=11)
+        tick = 1.0 / t.loop.rate_hz
+        dq = np.zeros(len(plant.joint_names))
+        for k in range(round(seconds / tick)):
+            plant.write(Command(t=plant.time, q_des=script(k * tick), dq_des=dq))
+            plant.step(tick)
+            q = plant.data.qpos
+            if not np.all(np.isfinite(q)) or plant.warnings():
+                return False
+    except (ValueError, np.linalg.LinAlgError, FloatingPointError):
+        return False
+    idx = plant.index
+    for a in idx.flex_qpos_adr:
+        x = plant.data.qpos[a : a + 6]
+        if np.abs(x[3:]).max() > 0.5 or np.abs(x[:3]).max() > 0.01:
+            return False
+    return True

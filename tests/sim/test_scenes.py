@@ -1,0 +1,130 @@
+"""Every shipped model, scene and task loads and steps without MuJoCo warnings; Pinocchio and MuJoCo agree
+on anchor poses and spatial Jacobians for every hand."""
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qproll.config import load_task
+from qproll.kinematics import HandKinematics
+from qproll.plant import Command
+from sim.build import build_model
+from sim.plant import SimPlant
+
+ROOT = Path(__file__).resolve().parents[2]
+MODELS = ROOT / "sim" / "models" / "qphand"
+HANDS = {"qphand.xml": 3, "qphand4.xml": 4, "qphand_wrist.xml": 3}
+SCENES = sorted(MODELS.glob("scene*.xml"))
+TASKS = sorted((ROOT / "problems").glob("*.yaml"))
+
+
+def _warnings(d: mujoco.MjData) -> dict[str, int]:
+    return {mujoco.mjtWarning(k).name: w.number for k, w in enumerate(d.warning) if w.number}
+
+
+def test_every_hand_has_a_scene_and_a_task_uses_each_3_and_4_finger_hand():
+    assert {s.name for s in SCENES} == {"scene.xml", "scene_qphand4.xml", "scene_qphand_wrist.xml"}
+    used = {load_task(t).model_path().name for t in TASKS}
+    assert {"qphand.xml", "qphand4.xml"} <= used
+
+
+@pytest.mark.parametrize("scene", SCENES, ids=lambda p: p.name)
+def test_scene_steps_under_random_controls(scene):
+    """A bare hand scene (no actuators in the file) steps 1 s under random joint torques."""
+    m = mujoco.MjModel.from_xml_path(str(scene))
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    for k in range(1000):
+        if k % 50 == 0:
+            d.qfrc_applied[:] = rng.uniform(-0.05, 0.05, m.nv)
+        mujoco.mj_step(m, d)
+    assert np.all(np.isfinite(d.qpos))
+    assert _warnings(d) == {}
+
+
+@pytest.mark.parametrize("task_file", TASKS, ids=lambda p: p.stem)
+def test_task_steps_under_random_joint_targets(task_file):
+    """The composed task scene: initial grasp, then 1 s of random joint targets anywhere in the joint
+    range (new every 50 ms, with random rates); no MuJoCo warning, finite state."""
+    task = load_task(task_file)
+    plant = SimPlant(task)
+    plant.reset()
+    rng = np.random.default_rng(1)
+    lo, hi = plant.index.joint_range.T
+    for k in range(500):
+        if k % 25 == 0:
+            q = rng.uniform(lo, hi)
+            dq = rng.uniform(-1.0, 1.0, q.size)
+        plant.write(Command(t=plant.time, q_des=q, dq_des=dq))
+        plant.step(0.002)
+    assert np.all(np.isfinite(plant.data.qpos))
+    assert plant.warnings() == {}
+    plant.read()
+
+
+def _mujoco_anchor(m, d, body):
+    """Pose (4×4) and spatial Jacobian (6×nv, MR order (ω, v), v = ṗ − ω × p) of a body."""
+    T = np.eye(4)
+    T[:3, :3] = d.xmat[body].reshape(3, 3)
+    T[:3, 3] = d.xpos[body]
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacBody(m, d, jacp, jacr, body)
+    return T, np.vstack([jacr, jacp + np.cross(d.xpos[body], jacr.T).T])
+
+
+@pytest.mark.parametrize("hand", sorted(HANDS), ids=str)
+def test_pinocchio_matches_mujoco_on_the_hand_file(hand):
+    path = MODELS / hand
+    m = mujoco.MjModel.from_xml_path(str(path))
+    d = mujoco.MjData(m)
+    names = [m.joint(j).name for j in range(m.njnt)]
+    anchors = [f"f{i}_anchor" for i in range(HANDS[hand])]
+    kin = HandKinematics(path, anchors, joint_names=names)
+    assert pin.buildModelFromMJCF(str(path)).nq == m.nq
+    rng = np.random.default_rng(2)
+    worst_T = worst_J = 0.0
+    for _ in range(20):
+        q = rng.uniform(m.jnt_range[:, 0], m.jnt_range[:, 1])
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        kin.update(q)
+        for i, a in enumerate(anchors):
+            T, J = _mujoco_anchor(m, d, mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, a))
+            worst_T = max(worst_T, np.abs(T - kin.T_wa[i]).max())
+            worst_J = max(worst_J, np.abs(J[:, m.jnt_dofadr] - kin.jacobian(i)).max())
+    assert worst_T < 1e-12 and worst_J < 1e-12, (worst_T, worst_J)
+
+
+@pytest.mark.parametrize("task_file", TASKS, ids=lambda p: p.stem)
+def test_pinocchio_matches_the_composed_task_model(task_file):
+    """HandKinematics.from_task (hand file + base pose + T_af0) against the plant's MuJoCo model: anchor
+    and rest-frame poses, and anchor Jacobians on the hand joints."""
+    task = load_task(task_file)
+    m, idx = build_model(task)
+    d = mujoco.MjData(m)
+    kin = HandKinematics.from_task(task, joint_names=idx.joint_names)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(10):
+        q = rng.uniform(idx.joint_range[:, 0], idx.joint_range[:, 1])
+        d.qpos[idx.hand_qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        kin.update(q)
+        for i in range(idx.n_fingers):
+            T, J = _mujoco_anchor(m, d, idx.anchor_body[i])
+            # with zero flexure deflection the tip body sits at the rest frame f0
+            T_f0 = np.eye(4)
+            T_f0[:3, :3] = d.xmat[idx.tip_body[i]].reshape(3, 3)
+            T_f0[:3, 3] = d.xpos[idx.tip_body[i]]
+            worst = max(
+                worst,
+                np.abs(T - kin.T_wa[i]).max(),
+                np.abs(T_f0 - kin.T_wf0[i]).max(),
+                np.abs(J[:, idx.hand_dof_adr] - kin.jacobian(i)).max(),
+            )
+    assert worst < 1e-12, worst
