@@ -269,9 +269,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         T_wo0 = truth().T_wo if truth is not None else obs.object.T_wo
         reference = make_reference(task, np.array(T_wo0))
         bar = ProgressBar(task.name, enabled=not args.quiet)
-        summary = execute_run(
-            task, plant, controller, reference, out_dir, progress=bar, plots=not args.no_plots
-        )
+        try:
+            summary = execute_run(
+                task, plant, controller, reference, out_dir, progress=bar, plots=not args.no_plots
+            )
+        finally:
+            close = getattr(controller, "close", None)
+            if close is not None:
+                close()  # writes the recorded QPs, if any
     finally:
         plant.close()
     error = summary.pop("_error", None)

@@ -126,6 +126,7 @@ class _Recorder:
         self.tick, self.wall, self.miss = a["tick_time_s"], a["tick_start_wall_s"], a["deadline_miss"]
         self.mu = task.controller.friction.mu
         self.axes = np.array([f.fingertip.dome_axis for f in task.hand.fingers])
+        self.n_fingers = len(task.hand.fingers)
         self.cap_half = np.array([f.fingertip.cap_half_angle_rad for f in task.hand.fingers])
         self.truth = getattr(plant, "truth", None)
         self._codes: dict[Any, int] = {}
@@ -219,9 +220,11 @@ class _Recorder:
         self.sigma[k] = info.sigma_min
         self.V_pred[k] = info.V_o_pred
         self.V_target[k] = info.V_o_des
-        self.pfn[k] = info.normal_force_n
-        self.pfm[k] = info.friction_margin
-        self.pcm[k] = info.cap_margin
+        # Per-finger predictions are absent (empty) on a tick the controller held.
+        if len(info.normal_force_n) == self.n_fingers:
+            self.pfn[k] = info.normal_force_n
+            self.pfm[k] = info.friction_margin
+            self.pcm[k] = info.cap_margin
 
 
 def run_loop(

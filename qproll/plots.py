@@ -16,6 +16,7 @@ import math
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -175,30 +176,42 @@ def plot_contacts(log: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def _log_hist(ax, x_us: np.ndarray, color: str) -> None:
+    """Histogram on logarithmic bins: the bulk and rare slow ticks both stay visible."""
+    lo, hi = max(float(x_us.min()), 1e-3), max(float(x_us.max()), 1e-3)
+    bins = np.geomspace(lo, hi * 1.0001, 60) if hi > lo * 1.01 else 10
+    ax.hist(x_us, bins=bins, color=color)
+    ax.set_xscale("log")
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.axvline(np.median(x_us), color="k", ls=":", label=f"median {np.median(x_us):.0f} µs")
+    ax.axvline(
+        np.percentile(x_us, 99), color="k", ls="-.", lw=0.8, label=f"p99 {np.percentile(x_us, 99):.0f} µs"
+    )
+
+
 def plot_timing(log: dict, path: Path) -> None:
     period_us = 1e6 * float(log["dt_s"])
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
     solve = 1e6 * log["qp_solve_time_s"]
     solve = solve[np.isfinite(solve)]
     if solve.size:
-        ax[0].hist(solve, bins=50, color="C0")
-        ax[0].axvline(np.median(solve), color="k", ls=":", label=f"median {np.median(solve):.0f} µs")
+        _log_hist(ax[0], solve, "C0")
         ax[0].legend(fontsize=8)
     else:
         ax[0].text(0.5, 0.5, "the controller reported no solve times", ha="center", transform=ax[0].transAxes)
-    ax[0].set_xlabel("QP solve time [µs]")
+    ax[0].set_xlabel("QP solve time [µs] (log scale)")
     ax[0].set_ylabel("ticks")
     ax[0].set_title("QP solve time")
     tick = 1e6 * log["tick_time_s"]
-    ax[1].hist(tick, bins=50, color="C1")
+    if tick.size:
+        _log_hist(ax[1], tick, "C1")
     if math.isfinite(period_us):
         ax[1].axvline(period_us, color="r", ls="--", label=f"period {period_us:.0f} µs")
-    ax[1].axvline(np.median(tick), color="k", ls=":", label=f"median {np.median(tick):.0f} µs")
-    ax[1].set_xlabel("tick time, read → write [µs]")
+    ax[1].set_xlabel("tick time, read → write [µs] (log scale)")
     ax[1].set_title(f"tick time ({int(np.count_nonzero(log['deadline_miss']))} deadline misses)")
     ax[1].legend(fontsize=8)
     for a in ax:
-        a.grid(alpha=0.3)
+        a.grid(alpha=0.3, which="both")
     fig.tight_layout()
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
