@@ -148,8 +148,8 @@ class TactileSensor:
     ):
         self.cfg = cfg
         self.finger = int(finger)
-        self.K_spr = require_spd(K_spr, "K_spr", finger)
-        self.T_af0 = require_pose(T_af0, "T_af0", finger)
+        self.K_spr = require_spd(np.array(K_spr, dtype=float), "K_spr", finger)
+        self.T_af0 = require_pose(np.array(T_af0, dtype=float), "T_af0", finger)
         self.radius_m = float(radius_m)
         self._rng = rng
         self.stale_after_s = _stale_limit(stale_after_s, cfg.latency_s, cfg.rate_hz)

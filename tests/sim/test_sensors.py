@@ -15,6 +15,7 @@ import pytest
 
 from qproll import lie
 from qproll.config import EncoderConfig, TactileSensorConfig, VisionSensorConfig, parse_task
+from qproll.errors import InvalidInputError
 from qproll.flexure import spring_wrench
 from sim.sensors import Encoders, SensorSuite, TactileSensor, VisionSensor
 
@@ -94,6 +95,13 @@ def test_wrench_sign_pushes_the_tip_back_to_rest():
     s.sample(0.0, lie.make_pose(np.eye(3), np.array([1e-3, 0.0, 0.0])), NU, True)
     r = s.latest(1.0)
     np.testing.assert_allclose(r.F_con_a, [0, 0, 0, -0.6, 0, 0], atol=1e-12)
+
+
+def test_bad_stiffness_or_rest_pose_is_rejected():
+    with pytest.raises(InvalidInputError, match="K_spr of finger 2"):
+        TactileSensor(TactileSensorConfig(), 2, -K, T_AF0, 0.0127, np.random.default_rng(0))
+    with pytest.raises(InvalidInputError, match="T_af0"):
+        TactileSensor(TactileSensorConfig(), 2, K, 2.0 * T_AF0, 0.0127, np.random.default_rng(0))
 
 
 def test_reading_arrays_are_copies():
