@@ -51,6 +51,7 @@ class HardwareConfig(BaseModel):
     command_late_after_s: Pos | None = None  # None: 1.5 command periods
     max_repeats: int = Field(5, ge=0)  # late-command repeats before HOLD
     hold_before_stop_s: NonNeg = 0.5  # time in HOLD (no fresh command) before STOP
+    first_command_timeout_s: Pos = 30.0  # after activate(): hold the posture this long for a first command
 
     # -- stale sensors ------------------------------------------------------------------------------
     stale_limit_joints_s: Pos = 0.02

@@ -20,6 +20,7 @@ the same data (frozen), both of which make it stale.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import threading
@@ -27,6 +28,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -312,6 +314,8 @@ class HandDriver:
         late the schedule restarts from now rather than trying to catch up with a burst.
         """
         now = self.clock()
+        if abs(duration_s - self.cfg.period_s) > 1e-9:
+            self._adopt_period(duration_s)
         if self._next_deadline is None:
             self._next_deadline = now + duration_s
         target = self._next_deadline
@@ -323,6 +327,18 @@ class HandDriver:
         late = self.clock() - target
         self.step_lateness_s.append(late)
         self._next_deadline = target + duration_s if late < duration_s else self.clock() + duration_s
+
+    def _adopt_period(self, duration_s: float) -> None:
+        # The loop's period is the command period: the watchdog and rate limits must use it, whatever
+        # rate_hz the config said (the task's loop.rate_hz is the authority).
+        if not (math.isfinite(duration_s) and duration_s > 0.0):
+            raise ValueError(f"step duration {duration_s} s")
+        with self._lock:
+            log.info("command period %.6f s (config said %.6f s)", duration_s, self.cfg.period_s)
+            self.cfg = self.cfg.model_copy(update={"rate_hz": 1.0 / duration_s})
+            if self.sup is not None:
+                self.sup.cfg = self.cfg
+                self.sup.period_s = self.cfg.period_s
 
     # -- safety --------------------------------------------------------------------------------------------
 
@@ -399,6 +415,20 @@ class HandDriver:
             "state": np.array([r.state.value for r in rows]),
             "interventions": np.array(["; ".join(r.interventions) for r in rows]),
         }
+
+    def save_log(self, out_dir: str | Path) -> Path:
+        """Write the driver's log into ``out_dir``: ``hardware_commands.npz`` (desired and applied commands
+        side by side, every one sent, including the watchdog's substitutes), ``hardware.json`` (link
+        counters, timing, supervisor state and every intervention change with its reason)."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(out / "hardware_commands.npz", **self.command_log_arrays())
+        doc = self.stats()
+        doc["intervention_events"] = [
+            {"t": i.t, "kind": i.kind, "reason": i.reason} for i in self.interventions
+        ]
+        (out / "hardware.json").write_text(json.dumps(doc, indent=2))
+        return out
 
     # -- internals -----------------------------------------------------------------------------------------
 
@@ -534,12 +564,12 @@ class HandDriver:
             self.ep.close()
 
     def _io_loop(self) -> None:
-        period = self.cfg.period_s
-        next_tick = self.clock() + period
+        next_tick = self.clock() + self.cfg.period_s
         t_hb = -math.inf
         ep = self.ep
         assert ep is not None
         while not self._stop_io.is_set():
+            period = self.cfg.period_s
             now = self.clock()
             try:
                 readable = ep.wait_readable(min(next_tick - now, period))

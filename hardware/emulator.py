@@ -493,17 +493,63 @@ class Emulator:
         }
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m hardware.emulator [TASK.yaml | --fake-plant] [options]``."""
+def emulator_config_for_task(task: Any, **overrides: Any) -> EmulatorConfig:
+    """The emulator settings that match a task's ``plant.hardware`` section: it listens where the driver
+    will look (``hand_host``/``hand_port``, same key file) and ticks once per physics step of the task's
+    MuJoCo plant (``plant.sim.timestep_s``)."""
+    from hardware.config import HardwareConfig
+
+    hw = HardwareConfig.model_validate(task.plant.hardware)
+    cfg = {
+        "host": hw.hand_host,
+        "port": hw.hand_port,
+        "key_file": hw.key_file,
+        "rate_hz": 1.0 / task.plant.sim.timestep_s,
+    }
+    cfg.update(overrides)
+    return EmulatorConfig(**cfg)
+
+
+def serve(plant: Plant, cfg: EmulatorConfig, seed: int = 0) -> dict:
+    """Reset ``plant``, serve it until a stop condition (SIGTERM/SIGINT, max duration, idle), close it."""
+    plant.reset(seed)
+    emu = Emulator(plant, cfg)
+    old = {s: signal.signal(s, lambda *_: emu.stop()) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return emu.run()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        plant.close()
+
+
+def main(argv: Any = None) -> int:
+    """``python -m hardware.emulator [TASK.yaml | --fake-plant] [options]``.
+
+    ``qproll emulate TASK.yaml`` calls this with the loaded ``TaskConfig`` instead of an argument list:
+    the task's MuJoCo plant is then served where its ``plant.hardware`` section says the hand is.
+    """
+    if argv is not None and not isinstance(argv, (list, tuple)):
+        from sim.plant import SimPlant
+
+        task = argv
+        serve(SimPlant(task), emulator_config_for_task(task), seed=task.plant.seed)
+        return 0
     ap = argparse.ArgumentParser(prog="python -m hardware.emulator", description=__doc__.split("\n")[0])
     ap.add_argument("task", nargs="?", help="task YAML whose MuJoCo plant is served")
     ap.add_argument("--fake-plant", action="store_true", help="serve the in-repo FakePlant instead of a task")
-    ap.add_argument("--host", default="127.0.0.1", help="bind address (loopback unless given)")
-    ap.add_argument("--port", type=int, default=47_100, help="UDP port (0: any free port)")
+    ap.add_argument(
+        "--host", default=None, help="bind address (default: the task's hand_host, else 127.0.0.1)"
+    )
+    ap.add_argument(
+        "--port", type=int, default=None, help="UDP port (default: the task's hand_port, else 47100; 0: any)"
+    )
     ap.add_argument(
         "--key-file", type=Path, default=None, help="HMAC-SHA256 key file (mandatory off loopback)"
     )
-    ap.add_argument("--rate-hz", type=float, default=1000.0)
+    ap.add_argument(
+        "--rate-hz", type=float, default=None, help="hand tick (default: one physics step, else 1000)"
+    )
     ap.add_argument("--command-timeout-s", type=float, default=0.05)
     ap.add_argument("--stop-after-s", type=float, default=0.2)
     ap.add_argument("--max-duration-s", type=float, default=3600.0)
@@ -513,29 +559,30 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if bool(a.task) == a.fake_plant:
         ap.error("give exactly one of TASK.yaml or --fake-plant")
-    cfg = EmulatorConfig(
-        host=a.host,
-        port=a.port,
-        key_file=a.key_file,
-        rate_hz=a.rate_hz,
-        command_timeout_s=a.command_timeout_s,
-        stop_after_s=a.stop_after_s,
-        max_duration_s=a.max_duration_s,
-        idle_exit_s=a.idle_exit_s,
-        faults=FaultConfig.model_validate_json(a.faults),
-    )
+    given = {
+        k: v
+        for k, v in {"host": a.host, "port": a.port, "key_file": a.key_file, "rate_hz": a.rate_hz}.items()
+        if v is not None
+    }
+    common = {
+        "command_timeout_s": a.command_timeout_s,
+        "stop_after_s": a.stop_after_s,
+        "max_duration_s": a.max_duration_s,
+        "idle_exit_s": a.idle_exit_s,
+        "faults": FaultConfig.model_validate_json(a.faults),
+    }
     if a.fake_plant:
         from hardware.fakeplant import FakePlant
 
         plant: Plant = FakePlant()
+        cfg = EmulatorConfig(**common, **given)
     else:
+        from qproll.config import load_task
+
+        task = load_task(a.task)
         plant = make_plant_from_task(a.task)
-    plant.reset(a.seed)
-    emu = Emulator(plant, cfg)
-    signal.signal(signal.SIGTERM, lambda *_: emu.stop())
-    signal.signal(signal.SIGINT, lambda *_: emu.stop())
-    emu.run()
-    plant.close()
+        cfg = emulator_config_for_task(task, **common, **given)
+    serve(plant, cfg, a.seed)
     return 0
 
 

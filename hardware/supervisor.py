@@ -132,6 +132,11 @@ class Supervisor:
         self._t_stale = 0.0
         self._seq = 0
         self.started = False
+        # Between activation and the controller's first command the stream holds the activation posture
+        # (keeping the hand's own watchdog fed) without escalating: the controller is not late, it has not
+        # started. ``first_command_timeout_s`` bounds that wait.
+        self._armed = False
+        self._t_armed = 0.0
 
     # -- state -------------------------------------------------------------------------------------
 
@@ -173,6 +178,7 @@ class Supervisor:
         if self._wd is not SupervisorState.STOP:
             self._wd = SupervisorState.TRACK
         self.started = True
+        self._armed, self._t_armed = True, now
 
     def clear_stop(self) -> None:
         """Leave STOP (after an explicit re-activation). The e-stop latch is not touched."""
@@ -240,6 +246,7 @@ class Supervisor:
             return self._substitute(now, ivs)
         self._t_fresh = now
         self._repeats = 0
+        self._armed = False
         if self._wd is not SupervisorState.TRACK:
             # Back from a few repeats is routine jitter ("recovered", logged quietly); from HOLD it is news.
             kind = "resume" if self._wd is SupervisorState.HOLD else "recovered"
@@ -260,6 +267,17 @@ class Supervisor:
             return None
         if self._estop or self._wd is SupervisorState.STOP:
             return self._stop_output(now, []) if now - self._t_sent >= 0.9 * self.period_s else None
+        if self._armed:
+            if now - self._t_armed > self.cfg.first_command_timeout_s:
+                self._armed = False
+                ivs = self.stop(
+                    TerminationReason.COMMAND_TIMEOUT,
+                    f"no first command within {self.cfg.first_command_timeout_s} s",
+                )
+                return self._stop_output(now, ivs)
+            if now - self._t_sent >= 0.9 * self.period_s:
+                return self._hold_output(now, [], self._seq)
+            return None
         late = now - self._t_fresh > self.cfg.late_after_s
         if not late:
             if self.stale and now - self._t_sent >= 0.9 * self.period_s:

@@ -126,6 +126,21 @@ def test_watchdog_repeat_hold_stop_timing() -> None:
     assert out.wire_mode is WireMode.STOP
 
 
+def test_before_the_first_command_the_stream_holds_without_escalating() -> None:
+    sup, clock = make(first_command_timeout_s=1.0)
+    fresh_sensors(sup)
+    for _ in range(400):  # 0.8 s: the controller is still being built
+        clock.t += 0.002
+        out = sup.tick()
+        assert out is not None and out.wire_mode is WireMode.HOLD and not out.interventions
+        assert sup.state is SupervisorState.TRACK and sup.hold_reason is None
+    clock.t += 0.002
+    assert sup.filter(cmd([0.001, 0.0, 0.0])).wire_mode is WireMode.TRACK
+    sup2, clock2 = make(first_command_timeout_s=1.0)
+    clock2.t += 1.01
+    assert sup2.tick().wire_mode is WireMode.STOP and sup2.reason is TerminationReason.COMMAND_TIMEOUT
+
+
 def test_watchdog_recovers_from_repeat_and_hold() -> None:
     sup, clock = make()
     fresh_sensors(sup)
