@@ -1,0 +1,100 @@
+"""Named accuracy levels and each solver's settings at a level.
+
+A level is one tolerance ε. A result is a success at that level when the solver reports success and the
+primal residual, dual residual and duality gap (computed by :mod:`~qproll.bench_solvers.residuals`) are
+all ≤ ε. Each solver is asked for ε through its own settings (below, by the solver's own names, which
+qpsolvers forwards unchanged), and relative tolerances are set to zero so that the solver stops on the
+same absolute criterion the benchmark checks — as qpbenchmark does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["LEVELS", "Level", "casadi_options", "solver_settings"]
+
+
+@dataclass(frozen=True)
+class Level:
+    """A named accuracy level: tolerance ``eps`` on all three residuals [row units]."""
+
+    name: str
+    eps: float
+
+
+LEVELS: dict[str, Level] = {
+    lv.name: lv for lv in (Level("low", 1e-3), Level("mid", 1e-6), Level("high", 1e-9))
+}
+
+
+def solver_settings(solver: str, eps: float) -> dict[str, Any]:
+    """Settings of ``solver`` (daqp, proxqp, osqp, piqp, clarabel, quadprog) for tolerance ``eps``."""
+    if solver == "daqp":
+        return {"primal_tol": eps}  # dual_tol stays at its default 1e-12 (sign test of multipliers)
+    if solver == "proxqp":
+        return {
+            "eps_abs": eps,
+            "eps_rel": 0.0,
+            "check_duality_gap": True,
+            "eps_duality_gap_abs": eps,
+            "eps_duality_gap_rel": 0.0,
+            "verbose": False,
+        }
+    if solver == "osqp":
+        return {"eps_abs": eps, "eps_rel": 0.0, "polishing": True, "verbose": False}
+    if solver == "piqp":
+        return {
+            "eps_abs": eps,
+            "eps_rel": 0.0,
+            "check_duality_gap": True,
+            "eps_duality_gap_abs": eps,
+            "eps_duality_gap_rel": 0.0,
+            "verbose": False,
+        }
+    if solver == "clarabel":
+        return {
+            "tol_feas": eps,
+            "tol_gap_abs": eps,
+            "tol_gap_rel": 0.0,
+            "presolve_enable": False,
+            "verbose": False,
+        }
+    if solver == "quadprog":
+        return {}  # no tolerance: Goldfarb–Idnani dual active set to machine precision
+    raise ValueError(f"no settings known for solver {solver!r}")
+
+
+def casadi_options(plugin: str, eps: float) -> dict[str, Any]:
+    """Options of casadi's ``conic`` plugin ``plugin`` for tolerance ``eps``."""
+    base: dict[str, Any] = {"error_on_fail": False}
+    if plugin == "qpoases":
+        return base | {"printLevel": "none", "terminationTolerance": max(eps, 1e-14)}
+    if plugin == "osqp":
+        return base | {"osqp": {"eps_abs": eps, "eps_rel": 0.0, "polish": True, "verbose": False}}
+    if plugin == "proxqp":
+        return base | {"proxqp": {"eps_abs": eps, "eps_rel": 0.0}}
+    if plugin == "daqp":
+        return base | {"daqp": {"primal_tol": eps}}
+    if plugin == "qrqp":
+        return base | {
+            "constr_viol_tol": eps,
+            "dual_inf_tol": eps,
+            "print_iter": False,
+            "print_header": False,
+            "print_info": False,
+        }
+    if plugin == "hpipm":
+        # (the problem structure N/nx/nu/ng is added by the backend: one stage, all variables as states)
+        return base | {
+            "hpipm": {"iter_max": 200, "res_g_max": eps, "res_b_max": eps, "res_d_max": eps, "res_m_max": eps}
+        }
+    if plugin == "highs":
+        return base | {
+            "highs": {
+                "primal_feasibility_tolerance": max(eps, 1e-10),
+                "dual_feasibility_tolerance": max(eps, 1e-10),
+                "output_flag": False,
+            }
+        }
+    raise ValueError(f"no options known for casadi conic plugin {plugin!r}")

@@ -1,0 +1,74 @@
+"""Every solver path returns answers the benchmark reads correctly, and no reported success is wrong.
+
+One run of the runner per path (cold and warm, 19 ticks, one repeat) at the mid level (ε = 1e-6):
+
+* multipliers, mapped back to the signed two-sided convention, match the reference's (a wrong sign or
+  row order in an adapter would show here, not only as a low success rate);
+* a tick the solver reports solved *and* the benchmark judges a success has joint rates within 1e-2
+  rad/s of the reference — a generous bound: it catches wrong answers, not inaccuracy;
+* on the infeasible tick, the direct APIs and quadprog do not report success.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qproll.bench_solvers.backends import available, make_backend
+from qproll.bench_solvers.reference import RefStatus, reference_solutions
+from qproll.bench_solvers.runner import run_benchmark
+from qproll.bench_solvers.settings import LEVELS
+
+pytestmark = pytest.mark.filterwarnings("ignore:Converted matrix", "ignore:Clarabel")
+
+PATHS = [
+    p
+    for p in available()
+    if p in ("daqp", "proxqp", "osqp", "piqp", "clarabel")
+    or p.startswith("qpsolvers:")
+    or p in ("casadi:qrqp", "casadi:daqp")
+]
+TRUSTED_ON_INFEASIBLE = ("daqp", "proxqp", "piqp", "clarabel", "qpsolvers:quadprog", "qpsolvers:daqp")
+
+
+@pytest.fixture(scope="module")
+def refs(seq4):
+    return reference_solutions(seq4)
+
+
+@pytest.mark.parametrize("label", PATHS)
+def test_multipliers_match_reference(label, seq4, refs):
+    b = make_backend(label, seq4, 1e-6)
+    checked = 0
+    for k in range(1, len(seq4)):
+        sol = b.read(b.cold(k))
+        ref = refs[k]
+        if not sol.found or ref.status is not RefStatus.OPTIMAL:
+            continue
+        scale = 1.0 + max(np.abs(ref.y).max(), np.abs(ref.z).max(initial=0), np.abs(ref.z_box).max())
+        for name, got, want in (("y", sol.y, ref.y), ("z", sol.z, ref.z), ("z_box", sol.z_box, ref.z_box)):
+            assert np.abs(got - want).max(initial=0.0) <= 1e-3 * scale, f"{label} tick {k}: {name}"
+        checked += 1
+    assert checked >= 10, f"{label} solved only {checked} ticks at ε = 1e-6"
+
+
+@pytest.mark.parametrize("label", PATHS)
+def test_reported_successes_are_right(label, seq3):
+    rows = run_benchmark([seq3], [label], ["cold", "warm"], [LEVELS["mid"]], repeats=1)
+    assert rows, f"{label} produced no rows"
+    for r in rows:
+        if r.success and r.ref_status == "optimal":
+            assert r.joint_rate_error <= 1e-2, (
+                f"{label} {r.mode} tick {r.tick}: θ̇ off by {r.joint_rate_error}"
+            )
+            assert max(r.primal_residual, r.dual_residual, r.duality_gap) <= r.eps
+        if r.ref_status == "infeasible" and label in TRUSTED_ON_INFEASIBLE and r.mode == "cold":
+            assert not r.found, f"{label} reported a solution of an infeasible tick"
+
+
+def test_fixed_mode_is_judged_on_frozen_matrices(seq3):
+    rows = run_benchmark([seq3], ["daqp"], ["fixed"], [LEVELS["high"]], repeats=1)
+    feasible = [r for r in rows if r.ref_status == "optimal"]
+    assert len(feasible) >= 17
+    # daqp is exact on these problems: every feasible tick of the frozen twin is a success, to 1e-9
+    assert all(r.success and r.joint_rate_error <= 1e-9 for r in feasible)

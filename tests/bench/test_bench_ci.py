@@ -1,0 +1,22 @@
+"""pytest-benchmark entries: a shortened benchmark that fails only on wrong answers, never on speed.
+
+With ``--benchmark-disable`` (the project default) each runs once; ``pytest tests/bench
+--benchmark-enable`` records timings for comparison between runs.
+"""
+
+from __future__ import annotations
+
+from qproll.bench_solvers.runner import run_benchmark
+from qproll.bench_solvers.settings import LEVELS
+
+
+def test_daqp_warm_sequence(benchmark, seq3):
+    rows = benchmark(run_benchmark, [seq3], ["daqp"], ["warm"], [LEVELS["high"]], 1)
+    feasible = [r for r in rows if r.ref_status == "optimal"]
+    assert feasible and all(r.success and r.joint_rate_error <= 1e-9 for r in feasible)
+    assert all(r.flag_correct for r in rows)
+
+
+def test_proxqp_fixed_sequence(benchmark, seq3):
+    rows = benchmark(run_benchmark, [seq3], ["proxqp"], ["fixed"], [LEVELS["mid"]], 1)
+    assert all(r.joint_rate_error <= 1e-2 for r in rows if r.success and r.ref_status == "optimal")
