@@ -113,6 +113,7 @@ class HandDriver:
         self.step_lateness_s: deque[float] = deque(maxlen=200_000)
         self.deadline_misses = 0
         self.steps = 0
+        self.io_errors = 0
         self._next_deadline: float | None = None
         self._clear_readings()
 
@@ -393,6 +394,7 @@ class HandDriver:
                 "rtt_s": _pct(rtt),
                 "step_lateness_s": _pct(late),
                 "interventions": len(self.interventions),
+                "io_errors": self.io_errors,
             }
 
     def command_log_arrays(self) -> dict[str, np.ndarray]:
@@ -588,15 +590,21 @@ class HandDriver:
                 if now - next_tick > period:
                     next_tick = now + period
                 with self._lock:
-                    sup = self.sup
-                    if sup is not None and self._phase == "active":
-                        self._note(sup.update_sensor_ages(*self._ages()))
-                        out = sup.tick()
-                        if out is not None:
-                            self._send_output(out, None)
-                    if now - t_hb >= self.cfg.heartbeat_period_s:
-                        t_hb = now
-                        self._send(P.Heartbeat(P.Role.CONTROLLER))
+                    try:
+                        sup = self.sup
+                        if sup is not None and self._phase == "active":
+                            self._note(sup.update_sensor_ages(*self._ages()))
+                            out = sup.tick()
+                            if out is not None:
+                                self._send_output(out, None)
+                        if now - t_hb >= self.cfg.heartbeat_period_s:
+                            t_hb = now
+                            self._send(P.Heartbeat(P.Role.CONTROLLER))
+                    except Exception:
+                        # The watchdog must outlive a bug in one tick; the hand's own watchdog is the
+                        # backstop if this keeps failing.
+                        self.io_errors += 1
+                        log.exception("driver I/O tick failed (%d so far)", self.io_errors)
 
     def _ages(self) -> tuple[float, list[float], float]:
         now = self._hand_now()
