@@ -19,7 +19,7 @@ from qproll.plant import Command
 from sim.grasp_init import solve_grasp_ik
 from sim.plant import SimPlant
 
-__all__ = ["RollingScript", "bench_sim", "stiffness_is_stable"]
+__all__ = ["RollingScript", "bench_sim", "main", "stiffness_is_stable"]
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -76,21 +76,29 @@ class RollingScript:
 
     def __call__(self, t: float) -> np.ndarray:
         """Joint targets at time ``t`` since the script started [rad]."""
-        a = self.alpha(t)
-        return np.array([np.interp(a, self.angles, self.table[:, j]) for j in range(self.table.shape[1])])
+        a = min(max(self.alpha(t), self.angles[0]), self.angles[-1])
+        k = min(int(np.searchsorted(self.angles, a, side="right")) - 1, len(self.angles) - 2)
+        w = (a - self.angles[k]) / (self.angles[k + 1] - self.angles[k])
+        return (1.0 - w) * self.table[k] + w * self.table[k + 1]
 
 
 def bench_sim(
-    task: TaskConfig, seconds: float = 5.0, sensors: bool = True, tick_s: float | None = None
+    task: TaskConfig,
+    seconds: float = 5.0,
+    sensors: bool = True,
+    tick_s: float | None = None,
+    flexure_backend: str = "auto",
 ) -> dict:
     """Real-time factor of the plant alone (no controller) under :class:`RollingScript` targets.
 
     Per control tick (``tick_s``, default 1/loop.rate_hz): ``write`` the scripted target, ``step``, and
     (with ``sensors``) ``read`` the observation. The script is precomputed, so it costs only a table
     look-up. Returns simulated seconds, wall seconds, ``real_time_factor`` (simulated time per wall-clock
-    second), µs per physics step, and the MuJoCo warnings seen.
+    second), µs per physics step, the same for a bare ``mj_step`` measured right after (a reference for a
+    loaded machine), and the MuJoCo warnings seen. ``flexure_backend`` as in
+    :class:`~sim.plant.SimPlant`.
     """
-    plant = SimPlant(task, sensors=sensors)
+    plant = SimPlant(task, sensors=sensors, flexure_backend=flexure_backend)
     plant.reset()
     script = RollingScript(plant)
     tick = tick_s if tick_s is not None else 1.0 / task.loop.rate_hz
@@ -107,6 +115,13 @@ def bench_sim(
     wall = time.perf_counter() - w0
     sim_s = plant.time - t_sim0
     steps = round(sim_s / plant.model.opt.timestep)
+    # Reference on the same machine at the same moment: bare mj_step on a copy of the state.
+    m, d = plant.model, mujoco.MjData(plant.model)
+    mujoco.mj_copyData(d, m, plant.data)
+    w1 = time.perf_counter()
+    for _ in range(1000):
+        mujoco.mj_step(m, d)
+    bare = (time.perf_counter() - w1) / 1000
     return {
         "task": task.name,
         "sensors": sensors,
@@ -115,6 +130,8 @@ def bench_sim(
         "wall_s": wall,
         "real_time_factor": sim_s / wall,
         "us_per_physics_step": 1e6 * wall / max(steps, 1),
+        "us_per_bare_mj_step": 1e6 * bare,
+        "bare_real_time_factor": m.opt.timestep / bare,
         "warnings": plant.warnings(),
     }
 
@@ -124,7 +141,8 @@ def stiffness_is_stable(
 ) -> bool:
     """True when the task's grasp with isotropic flexure stiffness (kr, kt) runs ``seconds`` of the rolling
     script without a MuJoCo warning, a non-finite state, or a fingertip that flies off (deflection beyond
-    0.5 rad or 10 mm)."""
+    0.5 rad or 10 mm). MuJoCo reports an instability on stderr and in MUJOCO_LOG.TXT in the working
+    directory."""
     t = task.model_copy(deep=True)
     t._base_dir = task._base_dir
     for f in t.hand.fingers:
@@ -152,3 +170,30 @@ def stiffness_is_stable(
         if np.abs(x[3:]).max() > 0.5 or np.abs(x[:3]).max() > 0.01:
             return False
     return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sim.bench problems/*.yaml``: real-time factors with and without sensors, per task."""
+    import argparse
+
+    from qproll.config import load_task
+
+    ap = argparse.ArgumentParser(prog="python -m sim.bench", description=main.__doc__)
+    ap.add_argument("tasks", nargs="+")
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--flexure-backend", default="auto", choices=["auto", "compiled", "numpy"])
+    args = ap.parse_args(argv)
+    print(f"{'task':20s} {'sensors':8s} {'flexure':9s} {'RTF':>6s} {'µs/step':>8s} {'bare mj_step µs':>16s}")
+    for path in args.tasks:
+        task = load_task(path)
+        for sensors in (False, True):
+            r = bench_sim(task, args.seconds, sensors, flexure_backend=args.flexure_backend)
+            print(
+                f"{r['task']:20s} {sensors!s:8s} {r['flexure_backend']:9s} {r['real_time_factor']:6.1f} "
+                f"{r['us_per_physics_step']:8.1f} {r['us_per_bare_mj_step']:16.1f} {r['warnings'] or ''}"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

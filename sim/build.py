@@ -315,6 +315,21 @@ def build_spec(task: TaskConfig) -> mujoco.MjSpec:
     for i in range(len(task.hand.fingers)):
         _add_fingertip(spec, task, i, solref)
     _add_object(spec, task, solref)
+    # For pictures only: a light, and the support shaft of a hinge or screw (no collision).
+    spec.worldbody.add_light(pos=[0.0, -0.3, 0.5], dir=[0.0, 0.6, -1.0], diffuse=[0.7, 0.7, 0.7])
+    env = task.object.environment
+    if env.type in ("hinge", "screw"):
+        a, p = np.array(env.axis), np.array(env.point_m)
+        spec.worldbody.add_geom(
+            name="support",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[*(p - 0.2 * a), *(p - 0.05 * a)],
+            size=[0.004, 0, 0],
+            contype=0,
+            conaffinity=0,
+            group=2,
+            rgba=[0.5, 0.5, 0.5, 1.0],
+        )
     return spec
 
 

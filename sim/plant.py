@@ -20,7 +20,6 @@ import mujoco
 import numpy as np
 
 from qproll.config import TaskConfig
-from qproll.lie import Ad, inv_pose
 from qproll.plant import Command, CommandMode, Observation
 from sim.build import build_model
 from sim.flexure import make_flexure_backend
@@ -80,6 +79,21 @@ def _pose(xpos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
     return T
 
 
+def _poses(xpos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
+    """(n, 4, 4) poses from MuJoCo's (n, 3) positions and (n, 9) rotation matrices."""
+    T = np.tile(np.eye(4), (len(xpos), 1, 1))
+    T[:, :3, :3] = xmat.reshape(-1, 3, 3)
+    T[:, :3, 3] = xpos
+    return T
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis (numpy's cross costs ~15 µs per call on small arrays)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 class SimPlant:
     """The task's MuJoCo scene with position servos, exact flexures and simulated sensors.
 
@@ -134,8 +148,6 @@ class SimPlant:
         for i, gd in enumerate(idx.dome_geom):
             self._pair_finger[gd, idx.object_geoms] = i
             self._pair_finger[idx.object_geoms, gd] = i
-        # Wrench map {f0} → {a}: F^a = Ad_{T_f0a}ᵀ F^f0, constant.
-        self._Ad_f0a_T = np.array([Ad(inv_pose(T)).T for T in idx.T_af0])
         self._preload = np.zeros(6)
         if idx.preload_n > 0.0:
             self._preload[:3] = -idx.preload_n * np.asarray(idx.env_axis)
@@ -329,15 +341,22 @@ class SimPlant:
         n = idx.n_fingers
         ob = idx.object_body
         T_wo = _pose(s.xpos[ob], s.xmat[ob])
-        V = np.zeros(6)
+        V = np.empty(6)
         V[:3] = s.cvel[ob, :3]
-        # spatial v = v(c) − ω × c, c the point cvel refers to
-        V[3:] = s.cvel[ob, 3:] - np.cross(V[:3], s.subtree_com[self._body_root[ob]])
-        T_wa = np.array([_pose(s.xpos[b], s.xmat[b]) for b in idx.anchor_body])
-        T_wf = np.array([_pose(s.xpos[b], s.xmat[b]) for b in idx.tip_body])
-        T_af = np.array([inv_pose(T_wa[i]) @ T_wf[i] for i in range(n)])
+        # spatial v = v(c) − ω × c, with c the point cvel refers to (the subtree COM of the root)
+        V[3:] = s.cvel[ob, 3:] - _cross(V[:3], s.subtree_com[self._body_root[ob]])
+        T_wa = _poses(s.xpos[idx.anchor_body], s.xmat[idx.anchor_body])
+        T_wf = _poses(s.xpos[idx.tip_body], s.xmat[idx.tip_body])
+        R_wa, p_wa = T_wa[:, :3, :3], T_wa[:, :3, 3]
+        T_af = np.tile(np.eye(4), (n, 1, 1))
+        T_af[:, :3, :3] = np.einsum("nji,njk->nik", R_wa, T_wf[:, :3, :3])
+        T_af[:, :3, 3] = np.einsum("nji,nj->ni", R_wa, T_wf[:, :3, 3] - p_wa)
         F_f0 = self.flexure.F_f0.copy()
-        F_flex_w = np.array([Ad(inv_pose(T_wa[i] @ idx.T_af0[i])).T @ F_f0[i] for i in range(n)])
+        # {f0} → {w}: F_w = (R m + p × R f, R f) for T_wf0 = (R, p)
+        T_wf0 = np.einsum("nij,njk->nik", T_wa, idx.T_af0)
+        R0, p0 = T_wf0[:, :3, :3], T_wf0[:, :3, 3]
+        f_w = np.einsum("nij,nj->ni", R0, F_f0[:, 3:])
+        F_flex_w = np.concatenate([np.einsum("nij,nj->ni", R0, F_f0[:, :3]) + _cross(p0, f_w), f_w], axis=1)
         point = np.full((n, 3), np.nan)
         normal = np.full((n, 3), np.nan)
         nu = np.full((n, 3), np.nan)
@@ -345,26 +364,33 @@ class SimPlant:
         pen = np.zeros(n)
         present = np.zeros(n, dtype=bool)
         f6 = np.zeros(6)
+        con = s.contact
+        geom, pos, frames, dist = con.geom, con.pos, con.frame, con.dist
         for c in range(s.ncon):
-            con = s.contact[c]
-            g1, g2 = int(con.geom[0]), int(con.geom[1])
-            i = int(max(idx.geom_finger[g1], idx.geom_finger[g2]))
-            if i < 0 or not (idx.geom_is_object[g1] or idx.geom_is_object[g2]):
+            g1, g2 = geom[c]
+            i = int(self._pair_finger[g1, g2])
+            if i < 0:
                 continue
             mujoco.mj_contactForce(m, s, c, f6)
-            frame = con.frame.reshape(3, 3)
-            f_on_g2 = frame.T @ f6[:3]
-            f_obj = f_on_g2 if idx.geom_is_object[g2] else -f_on_g2
-            p = con.pos.copy()
-            F_con_w[i, :3] += np.cross(p, f_obj)
+            frame = frames[c].reshape(3, 3)
+            obj_is_g2 = idx.geom_is_object[g2]
+            f_obj = frame.T @ f6[:3] if obj_is_g2 else -(frame.T @ f6[:3])
+            F_con_w[i, :3] += _cross(pos[c], f_obj)
             F_con_w[i, 3:] += f_obj
-            if not present[i] or -con.dist > pen[i]:
+            if not present[i] or -dist[c] > pen[i]:
                 present[i] = True
-                pen[i] = max(0.0, -con.dist)
-                nrm = frame[0] if idx.geom_is_object[g1] else -frame[0]  # object outward
-                point[i], normal[i] = p, nrm
-                nu[i] = T_wf[i][:3, :3].T @ (-nrm)
-        F_con_a = np.array([Ad(T_wa[i]).T @ F_con_w[i] for i in range(n)])
+                pen[i] = max(0.0, -dist[c])
+                out = -frame[0] if obj_is_g2 else frame[0]  # the object's outward normal
+                point[i], normal[i] = pos[c], out
+                nu[i] = T_wf[i, :3, :3].T @ (-out)
+        # {w} → {a}: f_a = Rᵀ f, m_a = Rᵀ (m − p × f)
+        F_con_a = np.concatenate(
+            [
+                np.einsum("nji,nj->ni", R_wa, F_con_w[:, :3] - _cross(p_wa, F_con_w[:, 3:])),
+                np.einsum("nji,nj->ni", R_wa, F_con_w[:, 3:]),
+            ],
+            axis=1,
+        )
         return SimTruth(
             t=float(s.time),
             T_wo=T_wo,

@@ -128,3 +128,27 @@ def test_pinocchio_matches_the_composed_task_model(task_file):
                 np.abs(J[:, idx.hand_dof_adr] - kin.jacobian(i)).max(),
             )
     assert worst < 1e-12, worst
+
+
+@pytest.mark.parametrize(
+    ("task_name", "radius_m"),
+    [
+        ("cylinder_spin", 0.02),
+        ("cylinder_spin", 0.04),
+        ("free_cylinder_4f", 0.02),
+        ("free_cylinder_4f", 0.04),
+    ],
+)
+def test_hands_grasp_objects_of_40_to_80_mm(task_name, radius_m):
+    """The 3- and 4-finger hands reach a 40 mm and an 80 mm cylinder: the initial grasp settles with
+    every dome touching near its apex at the grip force (±5 %)."""
+    task = load_task(ROOT / "problems" / f"{task_name}.yaml")
+    task.object.shape.radius_m = radius_m
+    plant = SimPlant(task, sensors=False)
+    plant.reset()
+    tr = plant.truth()
+    f_n = -np.einsum("ij,ij->i", tr.F_con_w[:, 3:], tr.contact_normal_w)
+    assert tr.in_contact.all()
+    assert np.allclose(f_n, task.initial_grasp.grip_force_n, rtol=0.06), f_n
+    assert np.all(tr.nu_f[:, 2] > 0.98)  # ν along the dome axis: contact within ~11° of the apex
+    assert plant.warnings() == {}

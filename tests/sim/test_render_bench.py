@@ -1,0 +1,47 @@
+"""Rendering (skipped without an OpenGL back end) and the plant benchmark's bookkeeping."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qproll.config import load_task
+from sim.bench import bench_sim, stiffness_is_stable
+
+PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
+
+
+def test_offscreen_png(tmp_path):
+    if os.environ.get("MUJOCO_GL", "") not in ("egl", "osmesa"):
+        pytest.skip("offscreen rendering needs MUJOCO_GL=egl or osmesa")
+    from sim.render import RenderUnavailable, render_png
+
+    try:
+        out = render_png(load_task(PROBLEMS / "cylinder_spin.yaml"), tmp_path / "scene.png", 160, 120)
+    except RenderUnavailable as e:
+        pytest.skip(str(e))
+    import matplotlib.image
+
+    img = matplotlib.image.imread(out)
+    assert img.shape[:2] == (120, 160)
+    assert img[..., :3].std() > 0.01  # not a blank frame
+
+
+@pytest.mark.parametrize("sensors", [False, True])
+def test_bench_reports_a_real_time_factor(sensors):
+    r = bench_sim(load_task(PROBLEMS / "cylinder_spin.yaml"), seconds=0.2, sensors=sensors)
+    assert r["simulated_s"] == pytest.approx(0.2, abs=1e-9)
+    assert r["real_time_factor"] == pytest.approx(r["simulated_s"] / r["wall_s"])
+    assert np.isfinite(r["us_per_bare_mj_step"]) and r["warnings"] == {}
+
+
+def test_stability_probe_separates_stable_from_unstable(tmp_path, monkeypatch):
+    """Undamped, a 7 g tip with kt = 1e5 N/m has ω·dt = 3.8 at 1 ms (explicit limit 2): it must be flagged;
+    the shipped stiffness must not."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its instability warning to MUJOCO_LOG.TXT in the cwd
+    task = load_task(PROBLEMS / "cylinder_spin.yaml")
+    assert stiffness_is_stable(task, 0.5, 600.0, seconds=0.2)
+    for f in task.hand.fingers:
+        f.flexure.damping_s = 0.0
+    assert not stiffness_is_stable(task, 0.5, 1e5, seconds=0.2)
