@@ -406,7 +406,7 @@ class Emulator:
             if dropout and r.finger in f.dropout_fingers:
                 continue
             self._send(
-                P.TactileFrame(r.finger, r.in_contact, r.valid, r.T_af, r.nu_f, r.F_con_a), r.t_capture
+                P.TactileFrame(r.finger, r.in_contact, r.valid, r.T_af, r.nu_f, r.F_con_a), r.t_capture + lag
             )
         o = obs.object
         if o.seq != self._sent_seq[0]:
@@ -419,8 +419,8 @@ class Emulator:
 
     # -- main loop --------------------------------------------------------------------------------------
 
-    def run(self) -> dict:
-        """Serve until a stop condition; returns the summary (also printed as the last line)."""
+    def begin(self) -> None:
+        """Start the hand's clock and state (``run()`` calls it; tests may drive ``_tick()`` directly)."""
         self._t_start = time.monotonic()
         self._t_epoch = self._t_start - self.plant.time
         self._t_last_rx = self._t_start
@@ -433,6 +433,10 @@ class Emulator:
         self._frozen_packets: list[bytes] = []
         self._q_at_start = self.plant.read().joints.q.copy()
         self._sent_seq = (-1, [-1] * self.plant.n_fingers)
+
+    def run(self) -> dict:
+        """Serve until a stop condition; returns the summary (also printed as the last line)."""
+        self.begin()
         host, port = self.ep.address
         self._out(f"READY {host} {port}")
         next_tick = self._t_start + self.period_s
