@@ -195,6 +195,17 @@ def _add_object(spec: mujoco.MjSpec, task: TaskConfig, solref: list[float]) -> N
     J = mujoco.mjtJoint
     if env.type == "free":
         body.add_freejoint(name="object_free")
+        # A floor 0.2 m below, touching only the object: a dropped object comes to rest instead of
+        # falling forever (the hand's geoms and domes do not collide with it).
+        spec.worldbody.add_geom(
+            name="floor",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[0.5, 0.5, 0.01],
+            pos=[0.0, 0.0, float(T_wo[2, 3]) - 0.2],
+            contype=_HAND_BIT,
+            conaffinity=_OBJECT_BIT,
+            rgba=[0.3, 0.35, 0.4, 1.0],
+        )
         return
     if env.type in ("hinge", "screw"):
         body.add_joint(

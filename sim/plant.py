@@ -133,7 +133,11 @@ class SimPlant:
         self._kd_over_kp = idx.kd / idx.kp
         self._q_des = np.zeros(len(idx.joint_names))
         self._dq_des = np.zeros(len(idx.joint_names))
-        self._ctrl_adr = np.asarray(idx.actuator_id)
+        ids = np.asarray(idx.actuator_id)
+        # the servos are added in joint order, so their controls are one contiguous slice (a view)
+        if not np.array_equal(ids, np.arange(ids[0], ids[0] + ids.size)):
+            raise RuntimeError("hand servos are not contiguous in the actuator list")
+        self._ctrl = self.data.ctrl[ids[0] : ids[0] + ids.size]
         # Preallocated per-finger buffers for the true tactile state.
         self._T_af = np.tile(np.eye(4), (n, 1, 1))
         self._nu_f = np.zeros((n, 3))
@@ -210,9 +214,8 @@ class SimPlant:
             raise ValueError(
                 f"command needs q_des and dq_des of shape ({nj},), got {q_des.shape}, {dq_des.shape}"
             )
-        if command.mode is CommandMode.HOLD or not (
-            np.all(np.isfinite(q_des)) and np.all(np.isfinite(dq_des))
-        ):
+        # one finiteness check for both (a NaN or inf anywhere makes the sum non-finite)
+        if command.mode is CommandMode.HOLD or not math.isfinite(q_des.sum() + dq_des.sum()):
             if command.mode is not CommandMode.HOLD:
                 notes.append("non-finite command replaced by HOLD")
             if self._hold_q is None:
@@ -222,13 +225,15 @@ class SimPlant:
             self._hold_q = None
             q_app = np.minimum(np.maximum(q_des, self._q_lo), self._q_hi)
             dq_app = np.minimum(np.maximum(dq_des, -self._dq_max), self._dq_max)
-            if not np.array_equal(q_app, q_des):
-                for k in np.flatnonzero(q_app != q_des):
+            clamped = q_app != q_des
+            if clamped.any():
+                for k in np.flatnonzero(clamped):
                     notes.append(
                         f"{self.index.joint_names[k]}: q_des {q_des[k]:.4f} clamped to {q_app[k]:.4f}"
                     )
-            if not np.array_equal(dq_app, dq_des):
-                for k in np.flatnonzero(dq_app != dq_des):
+            clamped = dq_app != dq_des
+            if clamped.any():
+                for k in np.flatnonzero(clamped):
                     notes.append(
                         f"{self.index.joint_names[k]}: dq_des {dq_des[k]:.4f} clamped to {dq_app[k]:.4f}"
                     )
@@ -264,7 +269,7 @@ class SimPlant:
 
     def _apply_ctrl(self) -> None:
         # τ = kp(q_des − q) + kd(dq_des − dq) = kp(q_des + (kd/kp) dq_des − q) − kd dq.
-        self.data.ctrl[self._ctrl_adr] = self._q_des + self._kd_over_kp * self._dq_des
+        self._ctrl[:] = self._q_des + self._kd_over_kp * self._dq_des
 
     def _scan_contacts(self, d: mujoco.MjData) -> None:
         """Fill ν_f and the contact flags from ``d``'s contact list (deepest dome–object contact)."""

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qproll.config import load_task
+from qproll.config import InitialGraspConfig, load_task
 from qproll.plant import Command, Plant
 from sim.plant import SimPlant
 
@@ -26,3 +26,23 @@ def test_cylinder_grasp_settles_at_the_grip_force():
     assert applied.interventions == []
     plant.step(0.1)
     assert plant.warnings() == {}
+
+
+def test_initial_grasp_from_joint_angles_matches_the_contact_targets():
+    """``joint_angles_rad`` (here: the angles the contact-target route commands) gives the same settled
+    grasp: every dome touches, grip force within 2 % of the contact-target route's."""
+    task = load_task(PROBLEMS / "sphere_reorient.yaml")
+    a = SimPlant(task, sensors=False)
+    a.reset()
+    q_cmd = a.data.ctrl[a.index.actuator_id].copy()
+    f_a = np.linalg.norm(a.truth().F_con_w[:, 3:], axis=1)
+    ig = task.initial_grasp
+    task.initial_grasp = InitialGraspConfig(
+        joint_angles_rad=q_cmd.tolist(), grip_force_n=ig.grip_force_n, settle_s=ig.settle_s
+    )
+    b = SimPlant(task, sensors=False)
+    b.reset()
+    tr = b.truth()
+    assert tr.in_contact.all()
+    assert np.allclose(np.linalg.norm(tr.F_con_w[:, 3:], axis=1), f_a, rtol=0.02)
+    assert b.warnings() == {}
