@@ -100,10 +100,10 @@ def run_loop(
     }
 
 
-def _loop_timing(port: int, rate_hz: float, n_ticks: int) -> dict:
+def _loop_timing(port: int, rate_hz: float, n_ticks: int, realtime_priority: int | None) -> dict:
     from hardware.driver import HandDriver
 
-    drv = HandDriver({"hand_port": port, "rate_hz": rate_hz})
+    drv = HandDriver({"hand_port": port, "rate_hz": rate_hz, "realtime_priority": realtime_priority})
     try:
         obs = drv.reset(0)
         ctrl = SineController(amplitude_rad=0.2)
@@ -139,11 +139,14 @@ def _loop_timing(port: int, rate_hz: float, n_ticks: int) -> dict:
         drv.close()
 
 
-def run_benchmark(rates_hz: tuple[float, ...] = (500.0, 1000.0), n_ticks: int = 10_000) -> dict:
+def run_benchmark(
+    rates_hz: tuple[float, ...] = (500.0, 1000.0), n_ticks: int = 10_000, realtime_priority: int | None = None
+) -> dict:
     """Loop timing against the emulator (fake plant, 2 kHz hand tick, separate process) on loopback.
 
     Returns ``{"machine": {...}, "results": [per-rate dict, ...]}``; see the module docstring for the
-    figures. ``n_ticks`` per rate (10 000 ⇒ 20 s at 500 Hz, 10 s at 1 kHz).
+    figures. ``n_ticks`` per rate (10 000 ⇒ 20 s at 500 Hz, 10 s at 1 kHz). ``realtime_priority`` runs the
+    driver's threads and the emulator under SCHED_FIFO (needs the privilege; restores nothing else).
     """
     from hardware.process import EmulatorProcess
 
@@ -151,8 +154,11 @@ def run_benchmark(rates_hz: tuple[float, ...] = (500.0, 1000.0), n_ticks: int = 
     for rate in rates_hz:
         emu_rate = max(2.0 * rate, 1000.0)
         budget = n_ticks / rate + 30.0
-        with EmulatorProcess(["--fake-plant", "--rate-hz", str(emu_rate)], max_duration_s=budget) as emu:
-            r = _loop_timing(emu.port, rate, n_ticks)
+        args = ["--fake-plant", "--rate-hz", str(emu_rate)]
+        if realtime_priority is not None:
+            args += ["--realtime-priority", str(realtime_priority)]
+        with EmulatorProcess(args, max_duration_s=budget) as emu:
+            r = _loop_timing(emu.port, rate, n_ticks, realtime_priority)
             summary = emu.stop()
         r["emulator_rate_hz"] = emu_rate
         r["emulator_overruns"] = (summary or {}).get("overruns")
@@ -162,6 +168,8 @@ def run_benchmark(rates_hz: tuple[float, ...] = (500.0, 1000.0), n_ticks: int = 
             "python": platform.python_version(),
             "platform": platform.platform(),
             "cpus": os.cpu_count(),
+            "load_average_1_5_15": list(os.getloadavg()),
+            "realtime_priority": realtime_priority,
         },
         "results": results,
     }
@@ -172,4 +180,5 @@ if __name__ == "__main__":
     import sys
 
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 10_000
-    print(json.dumps(run_benchmark(n_ticks=n), indent=2))
+    rt = int(sys.argv[2]) if len(sys.argv) > 2 else None
+    print(json.dumps(run_benchmark(n_ticks=n, realtime_priority=rt), indent=2))

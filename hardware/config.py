@@ -35,6 +35,7 @@ class HardwareConfig(BaseModel):
 
     # -- loop --------------------------------------------------------------------------------------
     rate_hz: Pos = 500.0  # the command rate; should equal the task's loop.rate_hz
+    realtime_priority: int | None = Field(None, ge=1, le=99)  # SCHED_FIFO for the loop and I/O threads
 
     # -- joint limits [rad] --------------------------------------------------------------------------
     hard_min_rad: list[float] | None = None  # None: from the hand; if given, must lie inside the hand's

@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import threading
 import time
 from collections import deque
@@ -165,6 +166,7 @@ class HandDriver:
             return
         if self._phase not in ("configured", "inactive"):
             raise HardwareError(f"cannot activate from {self._phase}")
+        set_realtime(self.cfg.realtime_priority)  # the caller's thread runs the control loop
         sup = self._sup()
         if sup.estopped:
             raise EStopLatched(f"cannot activate: {sup.reason_text}; call reset_estop() explicitly first")
@@ -566,6 +568,7 @@ class HandDriver:
             self.ep.close()
 
     def _io_loop(self) -> None:
+        set_realtime(self.cfg.realtime_priority)
         next_tick = self.clock() + self.cfg.period_s
         t_hb = -math.inf
         ep = self.ep
@@ -659,6 +662,22 @@ class HandDriver:
             self._note(sup.estop(f"the hand reports its e-stop latched ({reason.name.lower()})"))
         elif state is HandState.STOPPED and prev is not HandState.STOPPED and self._phase == "active":
             self._note(sup.stop(TerminationReason.HAND_STOPPED, f"the hand stopped: {reason.name.lower()}"))
+
+
+def set_realtime(priority: int | None) -> bool:
+    """Run the calling thread under SCHED_FIFO at ``priority`` (1–99) when given; False if not permitted.
+
+    For a real hand on a dedicated machine. Every loop here sleeps between ticks, so a FIFO thread does
+    not starve the machine; it only stops ordinary processes from delaying the tick.
+    """
+    if priority is None or not hasattr(os, "sched_setscheduler"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as e:
+        log.warning("SCHED_FIFO priority %d not set: %s", priority, e)
+        return False
+    return True
 
 
 def _sleep_until(target: float, clock: Callable[[], float]) -> None:

@@ -85,6 +85,7 @@ class EmulatorConfig(BaseModel):
     max_duration_s: Annotated[float, Field(gt=0.0)] = 3600.0
     idle_exit_s: Annotated[float, Field(gt=0.0)] | None = None
     faults: FaultConfig = Field(default_factory=FaultConfig)
+    realtime_priority: int | None = Field(None, ge=1, le=99)  # SCHED_FIFO for the hand loop
 
 
 def make_plant_from_task(path: str | Path) -> Plant:
@@ -436,6 +437,9 @@ class Emulator:
 
     def run(self) -> dict:
         """Serve until a stop condition; returns the summary (also printed as the last line)."""
+        from hardware.driver import set_realtime
+
+        set_realtime(self.cfg.realtime_priority)
         self.begin()
         host, port = self.ep.address
         self._out(f"READY {host} {port}")
@@ -560,6 +564,7 @@ def main(argv: Any = None) -> int:
     ap.add_argument("--idle-exit-s", type=float, default=None)
     ap.add_argument("--faults", default="{}", help="FaultConfig as JSON, e.g. '{\"loss\": 0.05}'")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--realtime-priority", type=int, default=None, help="SCHED_FIFO priority 1-99")
     a = ap.parse_args(argv)
     if bool(a.task) == a.fake_plant:
         ap.error("give exactly one of TASK.yaml or --fake-plant")
@@ -574,6 +579,7 @@ def main(argv: Any = None) -> int:
         "max_duration_s": a.max_duration_s,
         "idle_exit_s": a.idle_exit_s,
         "faults": FaultConfig.model_validate_json(a.faults),
+        "realtime_priority": a.realtime_priority,
     }
     if a.fake_plant:
         from hardware.fakeplant import FakePlant
