@@ -16,6 +16,7 @@ import numpy as np
 
 from qproll.config import StiffnessConfig, TaskConfig
 from qproll.plant import Command
+from sim.flexure import make_flexure_backend
 from sim.grasp_init import solve_grasp_ik
 from sim.plant import SimPlant
 
@@ -94,8 +95,8 @@ def bench_sim(
     Per control tick (``tick_s``, default 1/loop.rate_hz): ``write`` the scripted target, ``step``, and
     (with ``sensors``) ``read`` the observation. The script is precomputed, so it costs only a table
     look-up. Returns simulated seconds, wall seconds, ``real_time_factor`` (simulated time per wall-clock
-    second), µs per physics step, the same for a bare ``mj_step`` measured right after (a reference for a
-    loaded machine), and the MuJoCo warnings seen. ``flexure_backend`` as in
+    second), µs per physics step, the same for the physics alone (``mj_step`` + flexure law) measured
+    right after (a reference on a loaded machine), and the MuJoCo warnings seen. ``flexure_backend`` as in
     :class:`~sim.plant.SimPlant`.
     """
     plant = SimPlant(task, sensors=sensors, flexure_backend=flexure_backend)
@@ -115,12 +116,18 @@ def bench_sim(
     wall = time.perf_counter() - w0
     sim_s = plant.time - t_sim0
     steps = round(sim_s / plant.model.opt.timestep)
-    # Reference on the same machine at the same moment: bare mj_step on a copy of the state.
+    # Reference on the same machine at the same moment: the physics alone (mj_step + the flexure law,
+    # which keeps the grasp), on a copy of the state.
     m, d = plant.model, mujoco.MjData(plant.model)
     mujoco.mj_copyData(d, m, plant.data)
+    idx = plant.index
+    flex = make_flexure_backend(idx.K, idx.flex_qpos_adr, idx.flex_dof_adr, plant.flexure.name)
+    flex.bind(d.qpos, d.qfrc_applied)
+    flex()
     w1 = time.perf_counter()
     for _ in range(1000):
         mujoco.mj_step(m, d)
+        flex()
     bare = (time.perf_counter() - w1) / 1000
     return {
         "task": task.name,
@@ -183,14 +190,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--flexure-backend", default="auto", choices=["auto", "compiled", "numpy"])
     args = ap.parse_args(argv)
-    print(f"{'task':20s} {'sensors':8s} {'flexure':9s} {'RTF':>6s} {'µs/step':>8s} {'bare mj_step µs':>16s}")
+    print(f"{'task':20s} {'sensors':8s} {'flexure':9s} {'RTF':>6s} {'µs/step':>8s} {'physics µs':>11s}")
     for path in args.tasks:
         task = load_task(path)
         for sensors in (False, True):
             r = bench_sim(task, args.seconds, sensors, flexure_backend=args.flexure_backend)
             print(
                 f"{r['task']:20s} {sensors!s:8s} {r['flexure_backend']:9s} {r['real_time_factor']:6.1f} "
-                f"{r['us_per_physics_step']:8.1f} {r['us_per_bare_mj_step']:16.1f} {r['warnings'] or ''}"
+                f"{r['us_per_physics_step']:8.1f} {r['us_per_bare_mj_step']:11.1f} {r['warnings'] or ''}"
             )
     return 0
 

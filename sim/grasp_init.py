@@ -85,14 +85,22 @@ def contact_targets(task: TaskConfig) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ps), np.array(ns)
 
 
-def _finger_joint_columns(m: mujoco.MjModel, idx: SceneIndex, i: int) -> np.ndarray:
-    """Hand-joint indices (into q) that move finger i's anchor."""
-    b = int(idx.anchor_body[i])
+def _chain(m: mujoco.MjModel, body: int) -> set[int]:
     chain = set()
-    while b > 0:
-        chain.add(b)
-        b = int(m.body_parentid[b])
-    cols = [k for k, a in enumerate(idx.hand_dof_adr) if int(m.dof_bodyid[a]) in chain]
+    while body > 0:
+        chain.add(body)
+        body = int(m.body_parentid[body])
+    return chain
+
+
+def _finger_joint_columns(m: mujoco.MjModel, idx: SceneIndex, i: int) -> np.ndarray:
+    """Hand-joint indices (into q) that move finger i's anchor and no other finger's (a wrist or arm in
+    front of the palm is shared, and is left where it is)."""
+    own = _chain(m, int(idx.anchor_body[i]))
+    for k in range(idx.n_fingers):
+        if k != i:
+            own -= _chain(m, int(idx.anchor_body[k]))
+    cols = [k for k, a in enumerate(idx.hand_dof_adr) if int(m.dof_bodyid[a]) in own]
     return np.array(cols, dtype=int)
 
 
@@ -199,7 +207,7 @@ def place_grasp(m: mujoco.MjModel, d: mujoco.MjData, idx: SceneIndex, task: Task
         p, n = contact_targets(task)
         f = ig.grip_force_n
         r = idx.radius[:, None]
-        q = solve_grasp_ik(m, d, idx, p + r * n, n, np.mean(idx.joint_range, axis=1))
+        q = solve_grasp_ik(m, d, idx, p + r * n, n, np.mean(idx.joint_range, axis=1))  # wrist at mid-range
         for _ in range(2):
             shift = np.zeros_like(p)
             for i in range(idx.n_fingers):

@@ -46,3 +46,16 @@ def test_initial_grasp_from_joint_angles_matches_the_contact_targets():
     assert tr.in_contact.all()
     assert np.allclose(np.linalg.norm(tr.F_con_w[:, 3:], axis=1), f_a, rtol=0.02)
     assert b.warnings() == {}
+
+
+def test_reset_is_repeatable():
+    """Two resets of the same plant (same seed) give the same state and the same first observation."""
+    plant = SimPlant(load_task(PROBLEMS / "cylinder_spin.yaml"))
+    o1 = plant.reset(seed=7)
+    q1 = plant.data.qpos.copy()
+    plant.step(0.05)
+    o2 = plant.reset(seed=7)
+    assert np.array_equal(plant.data.qpos, q1)
+    assert all(np.array_equal(a.F_con_a, b.F_con_a) for a, b in zip(o1.tactile, o2.tactile, strict=True))
+    o3 = plant.reset(seed=8)
+    assert not all(np.array_equal(a.F_con_a, b.F_con_a) for a, b in zip(o1.tactile, o3.tactile, strict=True))

@@ -152,3 +152,24 @@ def test_hands_grasp_objects_of_40_to_80_mm(task_name, radius_m):
     assert np.allclose(f_n, task.initial_grasp.grip_force_n, rtol=0.06), f_n
     assert np.all(tr.nu_f[:, 2] > 0.98)  # ν along the dome axis: contact within ~11° of the apex
     assert plant.warnings() == {}
+
+
+def test_wrist_hand_runs_the_cylinder_task():
+    """The 3-finger hand behind the 6-dof wrist, in the cylinder task: the grasp (solved on the finger
+    joints, wrist at mid-range) settles at the grip force and rolling targets turn the cylinder."""
+    from sim.bench import RollingScript
+
+    task = load_task(ROOT / "problems" / "cylinder_spin.yaml")
+    task.hand.model_file = "../sim/models/qphand/qphand_wrist.xml"
+    plant = SimPlant(task, sensors=False)
+    assert len(plant.joint_names) == 15 and plant.joint_names[0] == "wrist_x"
+    plant.reset()
+    tr0 = plant.truth()
+    f_n = -np.einsum("ij,ij->i", tr0.F_con_w[:, 3:], tr0.contact_normal_w)
+    assert np.allclose(f_n, task.initial_grasp.grip_force_n, rtol=0.06), f_n
+    script = RollingScript(plant, amplitude_rad=0.2)
+    for k in range(250):
+        plant.write(Command(t=plant.time, q_des=script(0.002 * k), dq_des=np.zeros(15)))
+        plant.step(0.002)
+    assert plant.truth().env_q[0] - tr0.env_q[0] > 0.1
+    assert plant.warnings() == {}
