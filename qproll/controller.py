@@ -25,6 +25,7 @@ import numpy as np
 
 from qproll import lie, mechanics
 from qproll.config import TaskConfig
+from qproll.contact import tangent_basis
 from qproll.errors import QprollError
 from qproll.kinematics import HandKinematics
 from qproll.plant import Command, CommandMode, Observation
@@ -34,14 +35,16 @@ from qproll.qp.params import Sizes
 from qproll.qp.problem import QPProblem
 from qproll.qp.solvers import make_backend
 from qproll.qp.tasks import W_CENTRING, W_GRIP, W_JOINT, W_OBJECT, W_WRENCH
-from qproll.sensing import GraspSensing
+from qproll.sensing import GRAVITY_W, GraspSensing
 from qproll.smoothing import CommandSmoother
+from qproll.surfaces import Cylinder, Sphere
 from qproll.trajectory import DesiredMotion, WrenchGoal
 
 __all__ = ["Controller", "FeedforwardController", "QPController", "TickInfo", "make_controller"]
 
 # Ω_f&o counts as near-singular for the condensed form below this σ_min/σ_max; the full form is used.
 NEAR_SINGULAR_REL = 1e-9
+FULL_FORM_SOLVER = "proxqp"
 
 
 @dataclass
@@ -119,6 +122,9 @@ class _Base:
         self.seq = 0
         self.last_info: TickInfo | None = None
         self.dq_cmd = np.zeros(nq)
+        self.predict_pose = True
+        self._V_pred = np.zeros(6)  # object twist the model predicted at the last tick
+        self._t_now = 0.0
 
     # -- references -------------------------------------------------------------------------------
     def reset(self, obs: Observation) -> None:
@@ -140,18 +146,28 @@ class _Base:
     def axis_force(self) -> float:
         """Measured e·(−F_ext) = e·(ΣF_i + F_g) [N]: the along-axis force on the environment."""
         s = self.sensing
-        total = s.F_w.sum(axis=0)
-        mg = s.mass_kg * np.array([0.0, 0.0, -9.81])
-        total[3:] += mg
-        return float(self.e_axis @ total)
+        return float(self.e_axis[3:] @ (s.total_force() + s.mass_kg * GRAVITY_W))
 
-    def desired_twist(self, t: float, pose_fresh: bool, out: np.ndarray) -> None:
-        """V_o* = V_ff + K_p log(T_des T_wo⁻¹)^∨ (feedback only with a fresh pose) [rad/s, m/s]."""
+    def pose_feedback_inputs(self, t: float, pose_fresh: bool) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """(T_des, V_ff, k_p, age) for the desired twist; k_p = 0 without a fresh pose or feedback."""
         assert self.motion is not None
         T_des, V_ff = self.motion.sample(t)
+        kp = self.gains.pose_kp_per_s if (pose_fresh and self._pose_feedback) else 0.0
+        age = self.sensing.pose_age(self._t_now) if self.predict_pose else 0.0
+        return T_des, V_ff, kp, age
+
+    def desired_twist(self, t: float, pose_fresh: bool, out: np.ndarray) -> None:
+        """V_o* = V_ff + K_p log(T_des T_wo⁻¹)^∨ (feedback only with a fresh pose) [rad/s, m/s].
+
+        T_wo is the vision pose carried forward over its age (capture to now) with the object twist the
+        model predicted at the last tick, T_wo ≈ exp([V̂_o] age) T_wo,meas: without it the pose feedback
+        chases a pose that is a latency old and the object runs ahead by ≈ V·latency.
+        """
+        T_des, V_ff, kp, age = self.pose_feedback_inputs(t, pose_fresh)
         out[:] = V_ff
-        if pose_fresh and self.gains.pose_kp_per_s > 0.0 and self._pose_feedback:
-            out += self.gains.pose_kp_per_s * lie.log_se3(T_des @ lie.inv_pose(self.sensing.T_wo))
+        if kp > 0.0:
+            T_wo = lie.exp_se3(self._V_pred * age) @ self.sensing.T_wo
+            out += kp * lie.log_se3(T_des @ lie.inv_pose(T_wo))
 
     _pose_feedback = True
 
@@ -194,6 +210,7 @@ class _Base:
         info.status = QPStatus.SAFE_HOLD
         info.hold_reasons = tuple(reasons)
         info.formulation = info.formulation or "hold"
+        self._V_pred[:] = 0.0
         t1 = time.perf_counter()
         self.smoother.hold()
         self.dq_cmd[:] = self.smoother.dq
@@ -228,7 +245,9 @@ class QPController(_Base):
         super().__init__(task, kinematics)
         cfg = task.controller
         env = self.sensing.env
-        self.sizes = Sizes(self.n, kinematics.nq, env.k, cfg.friction.facets)
+        self.sizes = Sizes(
+            self.n, kinematics.nq, env.k, cfg.friction.facets, _surface_kind(self.sensing.surface)
+        )
         self.problem = QPProblem(
             self.sizes, self.sensing.finger_names, self.q_min, self.q_max, self.v_max, self.a_max, self.dt
         )
@@ -276,6 +295,16 @@ class QPController(_Base):
         P.S[:] = env.S
         P.N[:] = env.N
         P.e_axis[:] = self.e_axis
+        s = self.sensing
+        P.K_spr[:] = s.K_spr
+        P.T_af0[:] = self.kin.T_af0
+        P.mg[:] = s.mass_kg * GRAVITY_W
+        P.com_o[:] = s.com_o
+        surf = s.surface
+        if isinstance(surf, Cylinder):
+            P.surf[:] = (surf.radius_m, surf.z_min_m, surf.z_max_m)
+        elif isinstance(surf, Sphere):
+            P.surf[:] = (surf.radius_m, 0.0, 0.0)
 
     # -- recording -------------------------------------------------------------------------------
     def record_qp(self, path: str | Path | None) -> None:
@@ -292,59 +321,105 @@ class QPController(_Base):
             self._recorder.flush()
 
     # -- the tick -----------------------------------------------------------------------------------
-    def _fill_params(self, terms: list[mechanics.FingerTerms], t: float, pose_fresh: bool) -> None:
+    def _fill_raw(self, t: float, pose_fresh: bool) -> None:
+        """The raw fields of P (what the compiled assembly reads) and the desired rates."""
         P, s = self.problem.P, self.sensing
+        P.T_wa[:] = self.kin.T_wa
+        P.T_af[:] = s.T_af
+        P.nu[:] = s.nu
+        P.F_a[:] = s.F_a
+        P.T_wo[:] = s.T_wo
+        P.J[:] = self.kin.J
+        if self.sizes.surface == "given":
+            s.derive()
+            R_o, t_o = s.T_wo[:3, :3], s.T_wo[:3, 3]
+            for i in range(self.n):
+                q_o = R_o.T @ (s.p_w[i] - t_o)
+                P.S_o[i] = R_o @ s.surface.shape_operator(q_o) @ R_o.T
+                g, grad = s.surface.usable_margin(q_o)
+                P.g_surf[i] = g
+                P.gradg_w[i] = R_o @ grad
+        T_des, V_ff, kp, age = self.pose_feedback_inputs(t, pose_fresh)
+        P.T_des[:] = T_des
+        P.V_ff[:] = V_ff
+        P.kp[0] = kp
+        P.pose_age[0] = age
+        P.V_pred[:] = self._V_pred
+        P.Fdot_des[0] = self.desired_wrench_rate(t)
+        P.Fdot_axis[:] = 0.0
+
+    def _fill_params(self, terms: list[mechanics.FingerTerms], t: float, pose_fresh: bool) -> None:
+        """All fields of P for the numpy reference: raw fields, then the physics from the mechanics."""
+        self._fill_raw(t, pose_fresh)
+        P, s = self.problem.P, self.sensing
+        self.desired_twist(t, pose_fresh, self._V_des)
+        P.V_des[:] = self._V_des
+        R_o, t_o = s.T_wo[:3, :3], s.T_wo[:3, 3]
         for i, ft in enumerate(terms):
             P.K[i], P.W[i], P.C[i], P.S_o[i] = ft.K, ft.W, ft.C, ft.S_o
             P.p[i], P.nrm[i], P.f[i] = ft.p, ft.n, ft.f
             P.R_f[i] = s.T_wf[i, :3, :3]
-            P.nu[i] = s.nu[i]
-            P.B[i] = _tangent_basis(ft.n)
+            P.B[i] = tangent_basis(ft.n)
             # J_l⁻¹(X) Ad_{T_f0w} = K_spr⁻¹ Ad_{T_f0w}⁻ᵀ K_w (K_w = Ad_{T_f0w}ᵀ K_spr J_l⁻¹ Ad_{T_f0w})
             P.JinvAd[i] = np.linalg.solve(s.K_spr[i], np.linalg.solve(ft.Ad_f0w.T, ft.K))
             P.X[i] = ft.X
-            R_o, t_o = s.T_wo[:3, :3], s.T_wo[:3, 3]
             g, grad = s.surface.usable_margin(R_o.T @ (ft.p - t_o))
-            P.g_surf[i] = g if math.isfinite(g) else 1e3
-            P.gradg_w[i] = R_o @ grad if math.isfinite(g) else 0.0
-        P.J[:] = self.kin.J
-        self.desired_twist(t, pose_fresh, self._V_des)
-        P.V_des[:] = self._V_des
-        P.Fdot_des[0] = self.desired_wrench_rate(t)
-        P.Fdot_axis[:] = 0.0
+            P.g_surf[i] = g
+            P.gradg_w[i] = R_o @ grad
 
     def step(self, obs: Observation) -> Command:
         t_start = time.perf_counter()
         info = TickInfo(QPStatus.OPTIMAL, solver=self.solver_name)
+        self._t_now = obs.t
         sensed = self.sensing.update(obs)
         info.notes = tuple(sensed.notes)
         if not sensed.ok:
             return self._hold(obs, sensed.hold_reasons, t_start, info)
-        try:
-            state = self.sensing.grasp_state()
-            terms = mechanics.finger_terms(state)
-            system = mechanics.assemble(state, terms=terms)
-        except (QprollError, np.linalg.LinAlgError, ValueError) as e:
-            return self._hold(obs, [f"grasp model failed: {e}"], t_start, info)
-        t_phys = time.perf_counter()
-        info.phases_s["sense_physics"] = t_phys - t_start
-        sv = np.linalg.svd(system.Omega_fo, compute_uv=False)
-        info.sigma_min = float(sv[-1])
-        self._fill_params(terms, obs.t - self.t0, sensed.pose_fresh)
-        info.V_o_des = self._V_des.copy()
-        near_singular = sv[-1] < NEAR_SINGULAR_REL * sv[0]
-        use_full = self.formulation == "full" or near_singular
-        try:
-            hard = self.problem.assemble(system, self.sensing.kin.q, self.dq_cmd)
+        t = obs.t - self.t0
+        q, P = self.sensing.kin.q, self.problem.P
+        fast = (
+            self.problem.assembler is not self.problem.reference_assembler and self.formulation == "condensed"
+        )
+        use_full = False
+        if fast:
+            self._fill_raw(t, sensed.pose_fresh)
+            hard = self.problem.assemble(None, q, self.dq_cmd)
+            L = self.problem.assembler.L
+            self._V_des[:] = self.problem.assembler.V_des
+            ok = bool(np.isfinite(L).all() and np.isfinite(P.Mmap).all() and np.isfinite(hard.H).all())
+            if ok:
+                sv = np.linalg.svd(L, compute_uv=False)
+                info.sigma_min = float(sv[-1])
+                ok = sv[-1] >= NEAR_SINGULAR_REL * sv[0]
+            if not ok:
+                info.notes = (*info.notes, "near-singular grasp: reference mechanics and the full QP")
+                fast = False
+            t_asm = time.perf_counter()
+            info.phases_s["assemble"] = t_asm - t_start
+        if not fast:
+            try:
+                state = self.sensing.grasp_state()
+                terms = mechanics.finger_terms(state)
+                system = mechanics.assemble(state, terms=terms)
+            except (QprollError, np.linalg.LinAlgError, ValueError) as e:
+                return self._hold(obs, [f"grasp model failed: {e}"], t_start, info)
+            t_phys = time.perf_counter()
+            info.phases_s["physics"] = t_phys - t_start
+            sv = np.linalg.svd(system.Omega_fo, compute_uv=False)
+            info.sigma_min = float(sv[-1])
+            self._fill_params(terms, t, sensed.pose_fresh)
+            use_full = self.formulation == "full" or sv[-1] < NEAR_SINGULAR_REL * sv[0]
+            try:
+                hard = self.problem.assemble(system, q, self.dq_cmd, reference=True)
+            except np.linalg.LinAlgError:
+                use_full = True
             if use_full:
                 hard = self.problem.assemble_full(system)
-        except np.linalg.LinAlgError:
-            use_full = True
-            hard = self.problem.assemble_full(system)
+            t_asm = time.perf_counter()
+            info.phases_s["assemble"] = t_asm - t_phys
+        info.V_o_des = self._V_des.copy()
         if not self.problem.acceleration_ok:
             info.notes = (*info.notes, "acceleration limit gave way to a position/velocity limit")
-        t_asm = time.perf_counter()
-        info.phases_s["assemble"] = t_asm - t_phys
         info.formulation = "full" if use_full else "condensed"
         backend, el_backend, elastic = self._backends(use_full)
         res = backend.solve(hard)
@@ -372,15 +447,19 @@ class QPController(_Base):
         dtheta = x[:nq].copy()
         xp = x[: self.sizes.nx] if use_full else self.problem.predict(dtheta)
         self._predictions(info, xp, dtheta, solved_qp if not use_full else None)
+        self._V_pred[:] = info.V_o_pred
         return self._command(obs, dtheta, info, t_start)
 
     def _backends(self, full: bool):
         if not full:
             return self.backend, self.elastic_backend, self.problem.elastic
         if self._full_backend is None:
-            self._full_backend = self._mk()
+            # The full form mixes N/m and m in one matrix; proxsuite resolves it far more accurately than
+            # the active-set solvers (tests/controller/test_qp.py), whatever the task's solver.
+            full = lambda: make_backend(FULL_FORM_SOLVER, self.task.controller.solver.tolerance, 1.0)  # noqa: E731
+            self._full_backend = full()
             self._full_elastic = (
-                self._mk(),
+                full(),
                 ElasticProblem(self.problem.full_qp, self.problem.elastic.soft, self.problem.row_names),
             )
         return self._full_backend, self._full_elastic[0], self._full_elastic[1]
@@ -408,34 +487,62 @@ class QPController(_Base):
         info.normal_force_n, info.friction_margin, info.cap_margin = fn, fm, cm
 
 
-def _tangent_basis(n: np.ndarray) -> np.ndarray:
-    from qproll.contact import tangent_basis
+def _surface_kind(surface) -> str:
+    """The surface kinds the compiled assembly evaluates itself."""
+    if isinstance(surface, Cylinder):
+        return "cylinder"
+    if isinstance(surface, Sphere):
+        return "sphere"
+    return "given"
 
-    return tangent_basis(n)
 
+class FeedforwardController(QPController):
+    """The paper's Ω-inversion controller (module docstring), with or without its pose feedback.
 
-class FeedforwardController(_Base):
-    """The paper's Ω-inversion controller (module docstring), with or without its pose feedback."""
+    It shares the QP controller's grasp model: with the compiled assembly the condensation map gives
+    V_o = S M_ζ θ̇ (+ S m₀,ζ) directly, and θ̇ = M_ζ⁺ (S⁺V_o* − m₀,ζ) is the min-norm inversion; with the
+    numpy assembly :func:`qproll.mechanics.feedforward` is called. The QP itself is never solved.
+    """
 
-    def __init__(self, task: TaskConfig, kinematics: HandKinematics, feedback: bool = False):
-        super().__init__(task, kinematics)
+    def __init__(
+        self,
+        task: TaskConfig,
+        kinematics: HandKinematics,
+        feedback: bool = False,
+        assembly: str | None = None,
+    ):
+        super().__init__(task, kinematics, assembly=assembly)
         self._pose_feedback = feedback
-        self._V_des = np.zeros(6)
+        self.predict_pose = False  # the paper's feedback uses the vision pose as it comes
+        self.solver_name = "none"
+        self._S_pinv = np.linalg.pinv(self.sensing.env.S)
 
     def step(self, obs: Observation) -> Command:
         t_start = time.perf_counter()
         info = TickInfo(QPStatus.OPTIMAL, formulation="feedforward", solver="none")
+        self._t_now = obs.t
         sensed = self.sensing.update(obs)
         info.notes = tuple(sensed.notes)
         if not sensed.ok:
             return self._hold(obs, sensed.hold_reasons, t_start, info)
-        self.desired_twist(obs.t - self.t0, sensed.pose_fresh, self._V_des)
+        t = obs.t - self.t0
+        prob, P = self.problem, self.problem.P
+        dtheta = None
+        if prob.assembler is not prob.reference_assembler:
+            self._fill_raw(t, sensed.pose_fresh)
+            prob.assembler(P, prob.hard)
+            self._V_des[:] = prob.assembler.V_des
+            Z = P.Mmap[self.sizes.zeta]
+            if np.isfinite(Z).all():
+                zeta = self._S_pinv @ self._V_des - P.m0[self.sizes.zeta]
+                dtheta = np.linalg.pinv(Z) @ zeta
+        if dtheta is None:
+            self.desired_twist(t, sensed.pose_fresh, self._V_des)
+            try:
+                dtheta = mechanics.feedforward(self.sensing.grasp_state(), self._V_des, self.kin.J)
+            except (QprollError, np.linalg.LinAlgError, ValueError) as e:
+                return self._hold(obs, [f"feedforward failed: {e}"], t_start, info)
         info.V_o_des = self._V_des.copy()
-        try:
-            state = self.sensing.grasp_state()
-            dtheta = mechanics.feedforward(state, self._V_des, self.kin.J)
-        except (QprollError, np.linalg.LinAlgError, ValueError) as e:
-            return self._hold(obs, [f"feedforward failed: {e}"], t_start, info)
         info.phases_s["solve"] = time.perf_counter() - t_start
         if not np.all(np.isfinite(dtheta)):
             return self._hold(obs, ["feedforward returned non-finite joint rates"], t_start, info)

@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from qproll import lie
 from qproll.errors import InvalidInputError, require_pose, require_shape
 
 __all__ = ["HandKinematics"]
@@ -107,8 +106,18 @@ class HandKinematics:
         self.T_af0.flags.writeable = False
         self.T_w_base = np.eye(4) if T_w_base is None else require_pose(T_w_base, "T_w_base").copy()
         self.T_w_base.flags.writeable = False
-        self._Ad_base = lie.Ad(self.T_w_base)
-        self._base_is_identity = bool(np.array_equal(self.T_w_base, np.eye(4)))
+        # The base pose goes into the model itself (placements of everything attached to the universe),
+        # so Pinocchio's poses and Jacobians are already in {w}.
+        base = pin.SE3(self.T_w_base[:3, :3].copy(), self.T_w_base[:3, 3].copy())
+        for j in range(1, self.model.njoints):
+            if self.model.parents[j] == 0:
+                self.model.jointPlacements[j] = base * self.model.jointPlacements[j]
+        for k in range(1, len(self.model.frames)):
+            frame = self.model.frames[k]
+            if frame.parentJoint == 0:
+                frame.placement = base * frame.placement
+                self.model.frames[k] = frame
+        self.data = self.model.createData()
 
         lo = self.model.lowerPositionLimit[self._perm].copy()
         hi = self.model.upperPositionLimit[self._perm].copy()
@@ -140,7 +149,7 @@ class HandKinematics:
 
     def update(self, q: np.ndarray) -> None:
         """Forward kinematics and anchor Jacobians at joint positions ``q`` (caller's joint order)."""
-        if q.shape != (self.nq,) or not np.all(np.isfinite(q)):
+        if q.shape != (self.nq,) or not np.isfinite(q).all():
             require_shape(q, (self.nq,), "joint positions q")
         if self._identity_order:
             self._q_model[:] = q
@@ -150,24 +159,20 @@ class HandKinematics:
         pin.computeJointJacobians(model, data, self._q_model)
         pin.updateFramePlacements(model, data)
         self.q[:] = q
+        J, T_wa = self.J, self.T_wa
+        world = pin.ReferenceFrame.WORLD
         for i, fid in enumerate(self._frame_ids):
             M = data.oMf[fid]
-            Ta = self.T_wa[i]
-            if self._base_is_identity:
-                Ta[:3, :3] = M.rotation
-                Ta[:3, 3] = M.translation
-            else:
-                Ta[:] = self.T_w_base @ M.homogeneous
-            self.T_wf0[i] = Ta @ self.T_af0[i]
-            Jp = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.WORLD)
-            rows = self.J[6 * i : 6 * i + 6]
+            T_wa[i, :3, :3] = M.rotation
+            T_wa[i, :3, 3] = M.translation
+            Jp = pin.getFrameJacobian(model, data, fid, world)
             # Pinocchio orders (v, ω); MR orders (ω, v).
-            rows[:3] = Jp[3:]
-            rows[3:] = Jp[:3]
-            if not self._base_is_identity:
-                rows[:] = self._Ad_base @ rows
-            if not self._identity_order:
-                rows[:] = rows[:, self._perm]
+            r = 6 * i
+            J[r : r + 3] = Jp[3:]
+            J[r + 3 : r + 6] = Jp[:3]
+        if not self._identity_order:
+            J[:] = J[:, self._perm]
+        np.matmul(T_wa, self.T_af0, out=self.T_wf0)
 
     def jacobian(self, finger: int) -> np.ndarray:
         """The 6×n_q spatial Jacobian of anchor ``finger`` (a view into :attr:`J`)."""

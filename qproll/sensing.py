@@ -78,8 +78,8 @@ class GraspSensing:
     """Keeps the last usable reading of each sensor; per tick, the current raw grasp quantities.
 
     After :meth:`update` the buffers hold the tick's values (the kinematics is updated too):
-    :attr:`T_af`, :attr:`nu` (ν in {f}), :attr:`F_a` (F^a in {a}), :attr:`T_wo`, and from them
-    :attr:`T_wf`, :attr:`p_w`, :attr:`n_w`, :attr:`F_w`. :meth:`grasp_state` builds the
+    :attr:`T_af`, :attr:`nu` (ν in {f}), :attr:`F_a` (F^a in {a}), :attr:`T_wo`; :meth:`derive` computes
+    :attr:`T_wf`, :attr:`p_w`, :attr:`n_w`, :attr:`F_w` from them. :meth:`grasp_state` builds the
     :class:`~qproll.grasp.GraspState` for the mechanics.
 
     Args:
@@ -131,26 +131,23 @@ class GraspSensing:
 
     @staticmethod
     def _tactile_usable(r) -> bool:
-        if not (r.valid and r.in_contact and not r.stale):
+        if not (r.valid and r.in_contact) or r.stale:
             return False
-        if not (
-            np.all(np.isfinite(r.T_af)) and np.all(np.isfinite(r.nu_f)) and np.all(np.isfinite(r.F_con_a))
-        ):
+        # one sum carries any NaN or inf of the frame
+        if not math.isfinite(r.T_af.sum() + r.nu_f.sum() + r.F_con_a.sum()):
             return False
-        if np.abs(r.F_con_a).max() > MAX_SANE_WRENCH:
-            return False
-        R = r.T_af[:3, :3]
-        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6:
+        if abs(r.F_con_a).max() > MAX_SANE_WRENCH:
             return False
         return abs(float(r.nu_f @ r.nu_f) - 1.0) < 1e-3
 
     def update(self, obs: Observation) -> SensedGrasp:
-        """Take this observation's usable readings (see the module docstring for the policy)."""
+        """Take this observation's usable readings (see the module docstring for the policy) and update
+        the kinematics. The derived world quantities follow from :meth:`derive`."""
         out = SensedGrasp()
         if obs.hold_reason:
             out.hold_reasons.append(f"plant asks to hold: {obs.hold_reason}")
         j = obs.joints
-        if j.stale or j.q.shape != (self.kin.nq,) or not np.all(np.isfinite(j.q)):
+        if j.stale or j.q.shape != (self.kin.nq,) or not np.isfinite(j.q).all():
             out.hold_reasons.append("joint reading stale or invalid")
             return out
         if len(obs.tactile) != self.n:
@@ -165,16 +162,15 @@ class GraspSensing:
                 continue
             age = obs.t - self._t_tactile[i]
             why = "no contact" if (r.valid and not r.stale and not r.in_contact) else "invalid or stale frame"
+            name = self.finger_names[i]
             if age > self.max_tactile_age_s:
                 out.hold_reasons.append(
-                    f"finger {self.finger_names[i]} lost contact ({why}; last usable frame {age * 1e3:.0f} ms ago)"
+                    f"finger {name} lost contact ({why}; last usable frame {age * 1e3:.0f} ms ago)"
                 )
             else:
-                out.notes.append(
-                    f"finger {self.finger_names[i]}: {why}, using the frame of {age * 1e3:.0f} ms ago"
-                )
+                out.notes.append(f"finger {name}: {why}, using the frame of {age * 1e3:.0f} ms ago")
         o = obs.object
-        if o.valid and not o.stale and np.all(np.isfinite(o.T_wo)):
+        if o.valid and not o.stale and math.isfinite(o.T_wo.sum()):
             self.T_wo[:] = o.T_wo
             self._t_pose = o.t_capture
         elif self._t_pose == -math.inf:
@@ -185,6 +181,10 @@ class GraspSensing:
         if out.hold_reasons:
             return out
         self.kin.update(j.q)
+        return out
+
+    def derive(self) -> None:
+        """T_wf, p_w, n_w and F_w from the readings of the last :meth:`update`."""
         np.matmul(self.kin.T_wa, self.T_af, out=self.T_wf)
         for i in range(self.n):
             R = self.T_wf[i, :3, :3]
@@ -196,10 +196,18 @@ class GraspSensing:
             f = Ra @ self.F_a[i, 3:]
             self.F_w[i, 3:] = f
             self.F_w[i, :3] = Ra @ self.F_a[i, :3] + np.cross(pa, f)
-        return out
+
+    def total_force(self) -> np.ndarray:
+        """Σ_i f_i, the sum of the contact forces on the object (world) [N]."""
+        return np.einsum("nij,nj->i", self.kin.T_wa[:, :3, :3], self.F_a[:, 3:])
+
+    def pose_age(self, t: float) -> float:
+        """Age of the object pose in use at time ``t`` [s]."""
+        return t - self._t_pose
 
     def grasp_state(self) -> GraspState:
         """The grasp state of the last :meth:`update` (copies), for the mechanics."""
+        self.derive()
         fingers = [
             FingerState(
                 self.kin.T_wa[i].copy(),

@@ -28,6 +28,45 @@ from qproll.errors import InvalidInputError, require_pose
 __all__ = ["DesiredMotion", "WrenchGoal", "min_jerk"]
 
 
+def _exp_coefficients(x: float) -> tuple[float, float, float]:
+    """sin x/x, (1 − cos x)/x², (x − sin x)/x³, by their series below 0.5 (no cancellation)."""
+    if x < 0.5:
+        x2 = x * x
+        return (
+            1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0)))),
+            0.5 - x2 / 24.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0 * (1.0 - x2 / 132.0)))),
+            1.0 / 6.0
+            - x2 / 120.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0 * (1.0 - x2 / 156.0)))),
+        )
+    s = math.sin(x)
+    return s / x, 2.0 * math.sin(0.5 * x) ** 2 / (x * x), (x - s) / (x * x * x)
+
+
+class _Screw:
+    """exp(s ξ) for a fixed twist ξ and any s, from precomputed [ω], [ω]², [ω]v, [ω]²v (Rodrigues)."""
+
+    def __init__(self, xi: np.ndarray):
+        w, v = xi[:3], xi[3:]
+        self.theta = math.sqrt(float(w @ w))
+        self.K = lie.skew(w)
+        self.K2 = self.K @ self.K
+        # rows: [I | v], [K | Kv], [K² | K²v] side by side, so one product with (1, sa, s²b) gives R and
+        # with (s, s²b, s³c) gives p
+        self._basis = np.stack([np.eye(3), self.K, self.K2]).reshape(3, 9)
+        self._pbasis = np.stack([v, self.K @ v, self.K2 @ v])
+        self._c = np.zeros(3)
+
+    def exp(self, s: float, out: np.ndarray) -> np.ndarray:
+        a, b, c = _exp_coefficients(abs(s) * self.theta)
+        k = self._c
+        k[0], k[1], k[2] = 1.0, s * a, s * s * b
+        out[:3, :3] = (k @ self._basis).reshape(3, 3)
+        k[0], k[2] = s, s * s * s * c
+        k[1] = s * s * b
+        out[:3, 3] = k @ self._pbasis
+        return out
+
+
 def min_jerk(tau: float) -> tuple[float, float]:
     """s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ and ds/dτ on τ ∈ [0, 1] (clamped outside)."""
     if tau <= 0.0:
@@ -80,6 +119,8 @@ class DesiredMotion:
             self._times.append(t)
             self._poses.append(T)
         self.duration_s = self._times[-1]
+        self._screws = [_Screw(xi) for xi in self._twists]
+        self._E = np.eye(4)
 
     @staticmethod
     def _waypoint_pose(w, T0: np.ndarray, joint_axis: np.ndarray | None) -> np.ndarray:
@@ -110,8 +151,8 @@ class DesiredMotion:
         xi = self._twists[k]
         if self._min_jerk:
             s, ds = min_jerk((t - t0) / (t1 - t0))
-            return lie.exp_se3(s * xi) @ self._poses[k], (ds / (t1 - t0)) * xi
-        return lie.exp_se3(xi * (t - t0)) @ self._poses[k], xi.copy()
+            return self._screws[k].exp(s, self._E) @ self._poses[k], (ds / (t1 - t0)) * xi
+        return self._screws[k].exp(t - t0, self._E) @ self._poses[k], xi.copy()
 
     def pose_error(self, t: float, T_wo: np.ndarray) -> np.ndarray:
         """log(T_des(t) T_wo⁻¹)^∨: the spatial twist that moves T_wo onto T_des in unit time."""

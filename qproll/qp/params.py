@@ -19,12 +19,15 @@ __all__ = ["ParamLayout", "Params", "Sizes"]
 
 @dataclass(frozen=True)
 class Sizes:
-    """Problem structure: fingers n, joints n_q, object dofs k (6 = free), friction facets m."""
+    """Problem structure: fingers n, joints n_q, object dofs k (6 = free), friction facets m, and the
+    object surface kind the compiled assembly evaluates itself ("cylinder", "sphere"; "given": S_o and the
+    usable margin are inputs)."""
 
     n: int
     nq: int
     k: int
     facets: int
+    surface: str = "given"
 
     @property
     def nx(self) -> int:
@@ -104,9 +107,24 @@ def _fields(s: Sizes) -> list[tuple[str, tuple[int, ...]]]:
         ("S", (6, k)),
         ("N", (6, 6 - k)),
         ("V_des", (6,)),  # desired object twist V_o* (feedforward + feedback)
+        ("T_des", (4, 4)),  # desired object pose, and what the compiled assembly makes V_o* from:
+        ("V_ff", (6,)),  # V_o* = V_ff + kp log(T_des (exp([V_pred] age) T_wo)⁻¹)^∨
+        ("V_pred", (6,)),
+        ("pose_age", (1,)),  # [s]
+        ("kp", (1,)),  # pose gain, 0 without pose feedback [1/s]
         ("Fdot_des", (1,)),  # desired rate of the along-axis wrench on the environment [N/s]
         ("Fdot_axis", (6,)),  # rate of the joint-axis wrench (or Ḟ_ext of a free object)
         ("e_axis", (6,)),  # the tracked component: e·(−F_ext)
+        # raw readings, from which the compiled assembly computes the physics fields above itself
+        ("T_wa", (n, 4, 4)),  # anchor poses
+        ("T_af", (n, 4, 4)),  # fingertip poses in the anchor frames (tactile)
+        ("F_a", (n, 6)),  # tactile wrenches in {a}
+        ("T_wo", (4, 4)),  # object pose
+        ("K_spr", (n, 6, 6)),  # flexure stiffnesses in {f0}
+        ("T_af0", (n, 4, 4)),  # flexure rest frames in {a}
+        ("mg", (3,)),  # object weight m g [N]
+        ("surf", (3,)),  # surface parameters: cylinder (R, z_min, z_max), sphere (R, 0, 0) [m]
+        ("com_o", (3,)),  # centre of mass in {o} [m]
         # task constants (set once, kept in the vector so one compiled artefact serves any values)
         ("dt", (1,)),
         ("w", (5,)),  # weights: object twist, wrench rate, joint rate, grip force, centring
@@ -140,10 +158,12 @@ class ParamLayout:
         """(casadi SX vector, Params over an object array of its elements) for code generation."""
         import casadi as ca
 
+        from qproll.qp.symbols import Sym
+
         sym = ca.SX.sym("p", self.size)
         elems = np.empty(self.size, dtype=object)
         for i in range(self.size):
-            elems[i] = sym[i]
+            elems[i] = Sym(sym[i])
         return sym, Params(self, elems)
 
 

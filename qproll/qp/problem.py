@@ -35,6 +35,7 @@ class NumpyAssembler:
     """The reference assembly: :func:`qproll.qp.assembly.condensed` on float parameters."""
 
     name = "numpy"
+    computes_physics = False  # needs P's physics fields and the condensation map from the mechanics
 
     def __init__(self, tasks: list[Task], limits: list[Limit]):
         self.tasks, self.limits = tasks, limits
@@ -104,7 +105,8 @@ class QPProblem:
         self.joint_position = JointPositionLimit(q_min, q_max, dt)
         self.joint_velocity = JointVelocityLimit(np.broadcast_to(v_max, (nq,)).astype(float))
         self.joint_acceleration = JointAccelerationLimit(np.broadcast_to(a_max, (nq,)).astype(float), dt)
-        self.assembler = NumpyAssembler(self.tasks, self.limits)
+        self.reference_assembler = NumpyAssembler(self.tasks, self.limits)
+        self.assembler: NumpyAssembler | object = self.reference_assembler
         self.x_pred = np.zeros(sizes.nx)
         self.acceleration_ok = True
 
@@ -112,10 +114,20 @@ class QPProblem:
     def dt(self) -> float:
         return float(self.P.dt[0])
 
-    def assemble(self, system: RateSystem, q: np.ndarray, dq_prev: np.ndarray) -> QPData:
-        """Condensation map, hard condensed QP and joint bounds at this tick (parameters already set)."""
-        assembly.condensation_map(self.P, system)
-        self.assembler(self.P, self.hard)
+    def assemble(
+        self, system: RateSystem | None, q: np.ndarray, dq_prev: np.ndarray, reference: bool = False
+    ) -> QPData:
+        """Hard condensed QP and joint bounds at this tick (parameters already set).
+
+        With the compiled assembler (and not ``reference``) the raw fields of P suffice and ``system``
+        is unused; the numpy reference needs the mechanics' ``system`` and P's physics fields.
+        """
+        asm = self.reference_assembler if reference else self.assembler
+        if not asm.computes_physics:
+            if system is None:
+                raise ValueError("the numpy assembly needs the rate system")
+            assembly.condensation_map(self.P, system)
+        asm(self.P, self.hard)
         self.acceleration_ok = box_bounds(
             self.joint_position,
             self.joint_velocity,

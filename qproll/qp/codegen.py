@@ -1,0 +1,165 @@
+"""The compiled assembly: physics (:mod:`qproll.qp.physics_sx`) and the condensed QP
+(:func:`qproll.qp.assembly.condensed`, traced over casadi symbols) generated as C, compiled once, cached,
+and called through casadi's zero-copy buffer interface.
+
+The one input is the parameter vector ``P.flat`` (its raw and task fields; the physics fields are
+computed inside). The outputs are written straight into the hard QP's arrays and the condensation map:
+
+    H (n_q×n_q), g, Cᵀ (n_q×m, i.e. C row-major), l, u, Mmapᵀ (i.e. Mmap row-major), m₀, L (6×6), V_o*
+
+The artefact is built on first use into ``$QPROLL_CACHE`` (default ``$XDG_CACHE_HOME/qproll`` or
+``~/.cache/qproll``), keyed by the problem structure, the generating source and the casadi version. Without
+a C compiler, :func:`make_assembler` returns None and says so; the numpy assembly is then used.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from qproll.qp import assembly, limits, physics_sx, rows, tasks
+from qproll.qp.data import QPData
+from qproll.qp.params import ParamLayout, Params
+
+__all__ = ["CompiledAssembler", "build_function", "cache_dir", "make_assembler"]
+
+_SOURCES = (assembly, limits, physics_sx, rows, tasks, sys.modules[__name__])
+_CFLAGS = ("-O2", "-fPIC", "-shared")
+
+
+def cache_dir() -> Path:
+    """Where compiled artefacts live (outside the source tree)."""
+    env = os.environ.get("QPROLL_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "qproll"
+
+
+def _key(problem) -> str:
+    h = hashlib.sha256()
+    h.update(f"{problem.sizes!r};{ca.__version__};{_CFLAGS}".encode())
+    h.update(",".join(f"{t.__class__.__name__}" for t in problem.tasks).encode())
+    h.update(",".join(f"{lim.__class__.__name__}" for lim in problem.limits).encode())
+    for mod in _SOURCES:
+        h.update(Path(mod.__file__).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def build_function(problem) -> ca.Function:
+    """The symbolic assembly as a casadi Function of P.flat (see the module docstring)."""
+    layout: ParamLayout = problem.param_layout
+    sym, P = layout.symbolic()
+    L = physics_sx.fill_physics(P)
+    H, g, C, l, u = assembly.condensed(P, problem.tasks, problem.limits)
+    outs = [H, g, C.T, l, u, P.Mmap.T, P.m0, L, P.V_des]
+    sx = [ca.densify(physics_sx.to_sx_matrix(o[:, None] if o.ndim == 1 else o)) for o in outs]
+    return ca.Function(
+        "qproll_assembly", [sym], sx, ["p"], ["H", "g", "Ct", "l", "u", "Mt", "m0", "L", "V_des"]
+    )
+
+
+def _compiler() -> str | None:
+    for cc in (os.environ.get("CC"), "gcc", "cc", "clang"):
+        if cc and shutil.which(cc):
+            return cc
+    return None
+
+
+def compile_function(problem, directory: Path | None = None) -> Path:
+    """Generate, compile and cache the assembly; returns the shared library's path.
+
+    Raises:
+        RuntimeError: no C compiler, or the compilation failed.
+    """
+    cc = _compiler()
+    if cc is None:
+        raise RuntimeError("no C compiler found (gcc, cc or clang; or set CC)")
+    directory = directory or cache_dir()
+    directory.mkdir(parents=True, exist_ok=True)
+    key = _key(problem)
+    lib = directory / f"qproll_assembly_{key}.so"
+    if lib.is_file():
+        return lib
+    # one builder per artefact; the others wait for it (the lock is released when its file closes)
+    with open(directory / f"qproll_assembly_{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if lib.is_file():
+            return lib
+        _generate_and_compile(problem, cc, directory, lib)
+    return lib
+
+
+def _generate_and_compile(problem, cc: str, directory: Path, lib: Path) -> None:
+    f = build_function(problem)
+    with tempfile.TemporaryDirectory(dir=directory) as tmp:
+        cwd = os.getcwd()
+        try:
+            os.chdir(tmp)
+            gen = ca.CodeGenerator("qproll_assembly.c", {"with_header": False})
+            gen.add(f)
+            gen.generate()
+        finally:
+            os.chdir(cwd)
+        src = Path(tmp) / "qproll_assembly.c"
+        out = Path(tmp) / lib.name
+        r = subprocess.run(
+            [cc, *_CFLAGS, str(src), "-o", str(out), "-lm"], capture_output=True, text=True, timeout=900
+        )
+        if r.returncode != 0:
+            raise RuntimeError(f"compiling the assembly failed: {r.stderr[-2000:]}")
+        os.replace(out, lib)  # atomic: a reader never sees a half-written library
+
+
+class CompiledAssembler:
+    """Calls the compiled assembly with zero-copy buffers bound to the problem's arrays."""
+
+    name = "compiled"
+    computes_physics = True  # fills P.Mmap and P.m0 itself, from the raw fields
+
+    def __init__(self, problem, library: Path):
+        self.problem = problem
+        self.library = library
+        self.fn = ca.external("qproll_assembly", str(library))
+        hard: QPData = problem.hard
+        P: Params = problem.P
+        self._L = np.zeros((6, 6))
+        self.V_des = np.zeros(6)
+        # C and Mmap are row-major, which is the column-major layout of their transposes
+        self._outs = [hard.H, hard.g, hard.C, hard.l, hard.u, P.Mmap, P.m0, self._L, self.V_des]
+        self._buf, self._eval = self.fn.buffer()
+        self._buf.set_arg(0, memoryview(P.flat))
+        for j, a in enumerate(self._outs):
+            assert a.flags.c_contiguous
+            self._buf.set_res(j, memoryview(a.reshape(-1)))
+
+    @property
+    def L(self) -> np.ndarray:
+        """The condensed object matrix L of the last call (see :mod:`qproll.qp.physics_sx`)."""
+        return self._L
+
+    def __call__(self, P: Params, qp: QPData) -> None:
+        self._eval()
+
+
+def make_assembler(problem, required: bool = False) -> tuple[CompiledAssembler | None, str]:
+    """The compiled assembler (built or loaded from the cache), or (None, why) if it cannot be built.
+
+    Raises:
+        RuntimeError: ``required`` and it cannot be built.
+    """
+    try:
+        return CompiledAssembler(problem, compile_function(problem)), ""
+    except (RuntimeError, OSError, subprocess.SubprocessError) as e:
+        if required:
+            raise
+        return None, f"compiled assembly unavailable ({e}); using the numpy assembly"

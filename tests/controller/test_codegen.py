@@ -1,0 +1,106 @@
+"""The compiled assembly (casadi-generated C, zero-copy buffers) against the numpy reference built on
+qproll.mechanics: the same QP, condensation map and desired twist to 1e-12 on random states."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from qproll import lie, mechanics
+from qproll.qp import codegen
+
+pytestmark = pytest.mark.skipif(codegen._compiler() is None, reason="no C compiler")
+
+
+def _random_observation(obs0, rng):
+    """The start observation with every reading moved: joints, tactile deflections, contact directions,
+    wrenches, object pose."""
+    obs = copy.deepcopy(obs0)
+    obs.joints.q = obs.joints.q + rng.normal(scale=0.05, size=obs.joints.q.shape)
+    for r in obs.tactile:
+        X = np.concatenate([rng.normal(scale=0.08, size=3), rng.normal(scale=0.002, size=3)])
+        r.T_af = r.T_af @ lie.exp_se3(X)
+        nu = r.nu_f + rng.normal(scale=0.3, size=3)
+        r.nu_f = nu / np.linalg.norm(nu)
+        r.F_con_a = r.F_con_a + rng.normal(scale=0.5, size=6)
+    T = obs.object.T_wo.copy()
+    obs.object.T_wo = (
+        lie.exp_se3(np.concatenate([rng.normal(scale=0.3, size=3), rng.normal(scale=0.003, size=3)])) @ T
+    )
+    return obs
+
+
+@pytest.fixture(scope="module")
+def compiled_controller(cylinder_start):
+    from qproll.controller import QPController
+    from qproll.kinematics import HandKinematics
+
+    task, names, obs = cylinder_start
+    c = QPController(task, HandKinematics.from_task(task, joint_names=names), assembly="compiled")
+    c.reset(obs)
+    return c
+
+
+def _rel(a, b):
+    fin = np.isfinite(a)
+    assert np.array_equal(fin, np.isfinite(b))
+    scale = max(np.abs(a[fin]).max(initial=0.0), 1e-300)
+    return float(np.abs(a[fin] - b[fin]).max(initial=0.0) / scale)
+
+
+def test_compiled_and_numpy_assembly_agree_on_random_states(compiled_controller, cylinder_start, rng):
+    c = compiled_controller
+    _, _, obs0 = cylinder_start
+    P, prob = c.problem.P, c.problem
+    worst = {}
+    for _ in range(10):
+        obs = _random_observation(obs0, rng)
+        assert c.sensing.update(obs).ok
+        c._V_pred[:] = rng.normal(scale=0.3, size=6)
+        c._t_now = obs.t + rng.uniform(0.0, 0.05)
+        t = rng.uniform(0.0, 7.0)
+        c.dq_cmd[:] = rng.normal(scale=0.1, size=c.sizes.nq)
+        # reference: mechanics + numpy assembly
+        state = c.sensing.grasp_state()
+        terms = mechanics.finger_terms(state)
+        system = mechanics.assemble(state, terms=terms)
+        c._fill_params(terms, t, True)
+        ref = prob.assemble(system, c.kin.q, c.dq_cmd, reference=True).copy()
+        M_ref, m0_ref, V_ref = P.Mmap.copy(), P.m0.copy(), P.V_des.copy()
+        # compiled, from the raw fields only
+        c._fill_raw(t, True)
+        out = prob.assemble(None, c.kin.q, c.dq_cmd)
+        for k in ("H", "g", "C", "l", "u", "lb", "ub"):
+            worst[k] = max(worst.get(k, 0.0), _rel(getattr(ref, k), getattr(out, k)))
+        worst["Mmap"] = max(worst.get("Mmap", 0.0), _rel(M_ref, P.Mmap))
+        worst["m0"] = max(worst.get("m0", 0.0), np.abs(m0_ref - P.m0).max())
+        worst["V_des"] = max(worst.get("V_des", 0.0), _rel(V_ref, prob.assembler.V_des))
+        # the compiled σ check sees the same (non-)singularity: L is invertible iff Ω is
+        assert np.linalg.svd(prob.assembler.L, compute_uv=False)[-1] > 0.0
+    assert max(worst.values()) < 1e-12, worst
+
+
+def test_controller_runs_the_compiled_path(compiled_controller, cylinder_start):
+    _, _, obs = cylinder_start
+    c = compiled_controller
+    c.reset(obs)
+    cmd = c.step(obs)
+    assert c.last_info.status.value == "optimal" and c.last_info.formulation == "condensed"
+    assert "physics" not in c.last_info.phases_s  # the mechanics were not called
+    assert np.all(np.isfinite(cmd.q_des))
+
+
+def test_no_compiler_falls_back_to_numpy_and_says_so(cylinder_start, monkeypatch, tmp_path):
+    from qproll.controller import QPController
+    from qproll.kinematics import HandKinematics
+
+    monkeypatch.setattr(codegen, "_compiler", lambda: None)
+    monkeypatch.setenv("QPROLL_CACHE", str(tmp_path))
+    task, names, _ = cylinder_start
+    c = QPController(task, HandKinematics.from_task(task, joint_names=names), assembly="auto")
+    assert c.problem.assembler is c.problem.reference_assembler
+    assert "no C compiler" in c.assembly_note
+    with pytest.raises(RuntimeError, match="no C compiler"):
+        QPController(task, HandKinematics.from_task(task, joint_names=names), assembly="compiled")

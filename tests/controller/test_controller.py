@@ -1,0 +1,200 @@
+"""Controller behaviour: elastic fallback with named rows, the safe hold on solver failure and on bad or
+stale inputs, the baseline, recordings, and a short closed loop on the MuJoCo plant."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from qproll import mechanics
+from qproll.controller import FeedforwardController, QPController, make_controller
+from qproll.kinematics import HandKinematics
+from qproll.plant import CommandMode
+from qproll.qp.data import QPStatus, SolveResult
+
+
+def _obs_copy(obs):
+    return copy.deepcopy(obs)
+
+
+def test_infeasible_grip_gives_the_elastic_result_with_rows_named(cylinder_start, new_controller):
+    """A minimum normal force far above the present one cannot be reached in one tick: the hard QP is
+    infeasible, the elastic QP relaxes exactly the normal-force rows, and the command is still a track."""
+    task, _, obs = cylinder_start
+    t2 = task.model_copy(deep=True)
+    t2.controller.normal_force = type(t2.controller.normal_force)(min_n=7.0, target_n=7.5, max_n=8.0)
+    c = new_controller(t2)
+    cmd = c.step(obs)
+    info = c.last_info
+    assert info.status is QPStatus.RELAXED
+    assert info.relaxed_rows == len(info.relaxed_row_names) > 0
+    assert all(n.startswith("normal_force[") for n in info.relaxed_row_names)
+    assert set(info.relaxed_row_names) == {"normal_force[f0]", "normal_force[f1]", "normal_force[f2]"}
+    assert cmd.mode is CommandMode.TRACK and np.all(np.isfinite(cmd.q_des))
+    # the joint limits were not relaxed
+    assert np.all(cmd.q_des <= c.q_max) and np.all(cmd.q_des >= c.q_min)
+
+
+def test_solver_error_gives_the_safe_hold(cylinder_start, new_controller, monkeypatch):
+    _, _, obs = cylinder_start
+    c = new_controller()
+    c.step(obs)
+    for _ in range(20):  # get moving
+        c.step(obs)
+    dq_before = np.abs(c.smoother.dq).max()
+
+    def broken(qp):
+        return SolveResult(np.full(qp.n, np.nan), QPStatus.SOLVER_ERROR, 1e-6, 0, "injected failure")
+
+    monkeypatch.setattr(c.backend, "solve", broken)
+    cmd = c.step(obs)
+    assert cmd.mode is CommandMode.HOLD
+    assert c.last_info.status is QPStatus.SAFE_HOLD
+    assert "solver_error" in c.last_info.hold_reasons[0]
+    # joint rates ramp to zero within the acceleration limit
+    assert np.all(np.abs(cmd.dq_des) <= dq_before + 1e-12)
+    for _ in range(200):
+        cmd = c.step(obs)
+    np.testing.assert_allclose(cmd.dq_des, 0.0, atol=1e-12)
+
+
+def test_non_finite_solution_gives_the_safe_hold(cylinder_start, new_controller, monkeypatch):
+    _, _, obs = cylinder_start
+    c = new_controller()
+    real = c.backend.solve
+
+    def nan_solution(qp):
+        r = real(qp)
+        return SolveResult(r.x * np.nan, QPStatus.OPTIMAL, r.solve_time_s)
+
+    monkeypatch.setattr(c.backend, "solve", nan_solution)
+    cmd = c.step(obs)
+    assert cmd.mode is CommandMode.HOLD and np.all(np.isfinite(cmd.q_des))
+
+
+def test_nan_wrench_is_bridged_then_held(cylinder_start, new_controller):
+    """A NaN tactile wrench is never used: the last usable frame bridges it for up to 50 ms, after that
+    the finger counts as lost and the controller holds."""
+    _, _, obs0 = cylinder_start
+    c = new_controller()
+    obs = _obs_copy(obs0)
+    obs.tactile[1].F_con_a = np.full(6, np.nan)
+    cmd = c.step(obs)
+    assert cmd.mode is CommandMode.TRACK
+    assert any("f1" in n for n in c.last_info.notes)
+    obs.t += 0.2
+    cmd = c.step(obs)
+    assert cmd.mode is CommandMode.HOLD
+    assert "f1 lost contact" in c.last_info.hold_reasons[0]
+
+
+def test_lost_contact_and_stale_joints_hold(cylinder_start, new_controller):
+    _, _, obs0 = cylinder_start
+    c = new_controller()
+    obs = _obs_copy(obs0)
+    obs.tactile[0].in_contact = False
+    obs.t += 0.1
+    assert c.step(obs).mode is CommandMode.HOLD
+    assert "no contact" in c.last_info.hold_reasons[0]
+    obs = _obs_copy(obs0)
+    obs.joints.stale = True
+    assert c.step(obs).mode is CommandMode.HOLD
+    obs = _obs_copy(obs0)
+    obs.hold_reason = "e-stop"
+    assert c.step(obs).mode is CommandMode.HOLD
+
+
+def test_stale_vision_turns_pose_feedback_off(cylinder_start, new_controller):
+    _, _, obs0 = cylinder_start
+    c = new_controller()
+    obs = _obs_copy(obs0)
+    obs.object.T_wo = obs.object.T_wo.copy()
+    c.step(obs)
+    obs.object.valid = False
+    obs.t += 1.0  # the last pose is now 1 s old; also past the tactile age, so refresh those
+    for r in obs.tactile:
+        r.t_capture = obs.t
+    c.step(obs)
+    assert "pose feedback off" in " ".join(c.last_info.notes)
+    _, V_ff = c.motion.sample(obs.t - c.t0)
+    np.testing.assert_allclose(c.last_info.V_o_des, V_ff, atol=0)
+
+
+def test_feedforward_baseline_is_the_min_norm_inversion(cylinder_start):
+    """The baseline's commanded rate (before smoothing) is mechanics.feedforward's, and with feedback it
+    adds K_p log(T_des T_wo⁻¹)."""
+    task, names, obs = cylinder_start
+    kin = HandKinematics.from_task(task, joint_names=names)
+    t2 = task.model_copy(deep=True)
+    t2.controller.smoothing = False
+    ff = FeedforwardController(t2, kin, feedback=False, assembly="numpy")
+    ff.reset(obs)
+    obs2 = _obs_copy(obs)
+    obs2.t += 1.0  # mid-motion: V_ff ≠ 0
+    for r in obs2.tactile:
+        r.t_capture = obs2.t
+    cmd = ff.step(obs2)
+    state = ff.sensing.grasp_state()
+    _, V_ff = ff.motion.sample(1.0)
+    dq = mechanics.feedforward(state, V_ff, kin.J)
+    np.testing.assert_allclose(cmd.dq_des, np.clip(dq, -ff.v_max, ff.v_max), atol=1e-12)
+    fb = FeedforwardController(
+        t2, HandKinematics.from_task(task, joint_names=names), feedback=True, assembly="numpy"
+    )
+    fb.reset(obs)
+    obs3 = _obs_copy(obs2)
+    obs3.object.t_capture = obs3.t
+    obs3.object.T_wo[:3, 3] += [0.001, 0.0, 0.0]
+    fb.step(obs3)
+    assert np.abs(fb.last_info.V_o_des - V_ff).max() > 1e-3
+    assert make_controller(t2, kin).__class__ is QPController
+    # the compiled path gives the same min-norm rates
+    fc = FeedforwardController(
+        t2, HandKinematics.from_task(task, joint_names=names), feedback=False, assembly="auto"
+    )
+    if fc.problem.assembler is not fc.problem.reference_assembler:
+        fc.reset(obs)
+        cmd_c = fc.step(obs2)
+        np.testing.assert_allclose(cmd_c.dq_des, cmd.dq_des, atol=1e-10)
+
+
+def test_record_qp_writes_a_solver_benchmark_set(cylinder_start, new_controller, tmp_path):
+    _, _, obs = cylinder_start
+    c = new_controller()
+    path = tmp_path / "qp.npz"
+    c.record_qp(path)
+    for _ in range(5):
+        c.step(obs)
+    c.close()
+    d = np.load(path)
+    nq = c.sizes.nq
+    assert d["H"].shape == (5, nq, nq) and d["C"].shape[0] == 5 and d["x"].shape == (5, nq)
+    assert list(d["row_names"][:2]) == ["friction[f0,facet0]", "friction[f0,facet1]"]
+    assert len(d["soft_rows"]) > 0 and "layout_ineq_rows_names" in d
+    np.testing.assert_array_equal(d["x_prev"][1], d["x"][0])
+
+
+@pytest.mark.slow
+def test_closed_loop_tracks_the_spin_on_the_plant(cylinder_start):
+    """0.8 s of the cylinder task on the MuJoCo plant: every tick optimal, the object follows T_des."""
+    from sim.plant import SimPlant
+
+    task, _, _ = cylinder_start
+    plant = SimPlant(task)
+    obs = plant.reset()
+    c = QPController(task, HandKinematics.from_task(task, joint_names=plant.joint_names))
+    c.reset(obs)
+    dt = c.dt
+    errs = []
+    for _ in range(400):
+        obs = plant.read()
+        plant.write(c.step(obs))
+        plant.step(dt)
+        assert c.last_info.status is QPStatus.OPTIMAL, c.last_info
+        T_des, _ = c.motion.sample(plant.time - c.t0)
+        errs.append(abs(np.arctan2(T_des[1, 0], T_des[0, 0]) - plant.truth().env_q[0]))
+    plant.close()
+    assert np.arctan2(T_des[1, 0], T_des[0, 0]) > 0.05  # it did move
+    assert max(errs) < 0.01  # [rad]
