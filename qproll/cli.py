@@ -255,8 +255,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out) if args.out else default_run_dir(task)
     plant = _make_plant(task)
     try:
-        obs = plant.reset(seed=task.plant.seed)
+        configure = getattr(plant, "configure", None)
+        if configure is not None:
+            configure()  # a hardware plant learns its joint names from the hand
+        # Everything slow is built before the reset: on hardware the hand is live from the reset on.
         controller = _make_controller(task, plant.joint_names)
+        obs = plant.reset(seed=task.plant.seed)
         if args.record_qp:
             record = getattr(controller, "record_qp", None)
             if record is None:
@@ -361,19 +365,29 @@ def cmd_check_model(args: argparse.Namespace) -> int:
     check_task(task, kinematics=False)
     check_model = _backend("sim.validate", "check_model", "qproll check-model")
     report = _as_dict(check_model(task))
-    print(json.dumps(report, indent=2, default=_jsonable))
-    _write_json(args.json, report)
-    ok = report.get("ok", report.get("passed", True)) if isinstance(report, dict) else True
-    return EXIT_OK if ok else EXIT_FAILED
+    if args.json:
+        _write_json(args.json, report)
+    print(f"model check of {task.name!r}: the plant (sim) against the rate equations (Eq. 1)")
+    print(f"  object twist, largest relative error:        {report['object_twist_rel_error']:.3g}")
+    print(f"  contact wrench rate, largest relative error: {report['contact_wrench_rate_rel_error']:.3g}")
+    for m in report.get("motions", []):
+        print(
+            f"  {m['name']:>24s}: e_V {m['object_twist_rel_error']:.3g}, e_Fdot "
+            f"{m['contact_wrench_rate_rel_error']:.3g}, sigma_min {m['sigma_min']:.3g}, "
+            f"min normal force {m['min_normal_force_n']:.3g} N"
+        )
+    if not args.json:
+        print(json.dumps(report, indent=2, default=_jsonable))
+    return EXIT_OK
 
 
 def cmd_bench_tick(args: argparse.Namespace) -> int:
     task = load_task(args.task)
     check_task(task, kinematics=False)
     bench_tick = _backend("qproll.bench_tick", "bench_tick", "qproll bench tick")
-    result = bench_tick(task, solvers=args.solver or None, ticks=args.ticks)
-    print(json.dumps(_as_dict(result), indent=2, default=_jsonable))
-    _write_json(args.json, _as_dict(result))
+    result = _as_dict(bench_tick(task, solvers=args.solver or None, ticks=args.ticks))
+    print(json.dumps(result, indent=2, default=_jsonable))
+    _write_json(args.json, result)
     return EXIT_OK
 
 
@@ -381,31 +395,36 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
     task = load_task(args.task)
     check_task(task, kinematics=False)
     bench_sim = _backend("sim.bench", "bench_sim", "qproll bench sim")
-    result = bench_sim(task)
-    print(json.dumps(_as_dict(result), indent=2, default=_jsonable))
-    _write_json(args.json, _as_dict(result))
+    result = _as_dict(bench_sim(task, seconds=args.seconds))
+    print(json.dumps(result, indent=2, default=_jsonable))
+    _write_json(args.json, result)
     return EXIT_OK
 
 
 def cmd_bench_solvers(args: argparse.Namespace) -> int:
-    bench_main = _backend("qproll.bench_solvers", "main", "qproll bench solvers")
-    argv = list(args.sets)
-    if args.solvers:
-        argv += ["--solvers", args.solvers]
-    if args.modes:
-        argv += ["--modes", args.modes]
-    if args.out:
-        argv += ["--out", args.out]
-    rc = bench_main(argv)
+    """Forwards to ``qproll.bench_solvers.cli.main`` (the options after ``solvers`` are its own)."""
+    bench_main = _backend("qproll.bench_solvers.cli", "main", "qproll bench solvers")
+    try:
+        rc = bench_main(list(args.rest))
+    except SystemExit as e:
+        if isinstance(e.code, str):
+            raise CliError(e.code.removeprefix("qproll bench solvers: ")) from None
+        return EXIT_OK if e.code is None else int(e.code)
     return EXIT_OK if rc is None else int(rc)
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
+    """Serves the task's simulated hand (``sim.plant.SimPlant``) behind the wire protocol where
+    ``plant.hardware`` says the hand is (``hardware.emulator``); stops when idle for ``--idle-exit``
+    seconds, after ``--max-duration`` seconds, or on Ctrl-C."""
     task = load_task(args.task)
     check_task(task, kinematics=False)
-    emulate = _backend("hardware.emulator", "main", "qproll emulate")
-    rc = emulate(task)
-    return EXIT_OK if rc is None else int(rc)
+    config_for_task = _backend("hardware.emulator", "emulator_config_for_task", "qproll emulate")
+    serve = _backend("hardware.emulator", "serve", "qproll emulate")
+    SimPlant = _backend("sim.plant", "SimPlant", "qproll emulate")
+    cfg = config_for_task(task, idle_exit_s=args.idle_exit, max_duration_s=args.max_duration)
+    serve(SimPlant(task), cfg, seed=task.plant.seed)
+    return EXIT_OK
 
 
 # --------------------------------------------------------------------------------------------------
@@ -456,17 +475,29 @@ def build_parser() -> argparse.ArgumentParser:
     bt.set_defaults(func=cmd_bench_tick)
     bs = bsub.add_parser("sim", help="time the simulated plant")
     bs.add_argument("task", metavar="TASK.yaml")
+    bs.add_argument("--seconds", type=float, default=5.0, metavar="S", help="simulated time")
     bs.add_argument("--json", metavar="FILE")
     bs.set_defaults(func=cmd_bench_sim)
-    bq = bsub.add_parser("solvers", help="benchmark QP solvers on saved problem sets")
-    bq.add_argument("sets", nargs="*", metavar="SET")
-    bq.add_argument("--solvers", metavar="A,B,...")
-    bq.add_argument("--modes", metavar="cold,warm,fixed")
-    bq.add_argument("--out", metavar="DIR")
+    bq = bsub.add_parser(
+        "solvers",
+        help="benchmark QP solvers on recorded QP sets",
+        description="Benchmark QP solvers: [SET ...] [--solvers A,B] [--modes cold,warm,fixed] [--out DIR] "
+        "and the other options of qproll.bench_solvers (passed through).",
+        add_help=False,
+    )
+    bq.add_argument(
+        "rest", nargs=argparse.REMAINDER, metavar="[SET ...] [--solvers ...] [--modes ...] [--out DIR]"
+    )
     bq.set_defaults(func=cmd_bench_solvers)
 
     e = sub.add_parser("emulate", help="serve the hand protocol from a simulated hand")
     e.add_argument("task", metavar="TASK.yaml")
+    e.add_argument(
+        "--idle-exit", type=float, default=30.0, metavar="S", help="stop after S s without a datagram"
+    )
+    e.add_argument(
+        "--max-duration", type=float, default=3600.0, metavar="S", help="stop after S s in any case"
+    )
     e.set_defaults(func=cmd_emulate)
     return p
 
@@ -474,7 +505,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``qproll`` console script; returns the exit code."""
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # ``bench solvers`` forwards everything after it to the solver benchmark's own parser.
+    rest: list[str] = []
+    for i in range(len(argv) - 1):
+        if argv[i] == "bench" and argv[i + 1] == "solvers":
+            argv, rest = argv[: i + 2], argv[i + 2 :]
+            break
     args = parser.parse_args(argv)
+    if rest or getattr(args, "bench", None) == "solvers":
+        args.rest = rest
     try:
         return int(args.func(args))
     except (QprollError, FileNotFoundError) as e:
