@@ -155,7 +155,6 @@ class SimPlant:
         self._preload = np.zeros(6)
         if idx.preload_n > 0.0:
             self._preload[:3] = -idx.preload_n * np.asarray(idx.env_axis)
-        self._warnings0 = np.zeros(len(self.data.warning), dtype=int)
         self.sensors: SensorSuite | None = None
         self._hold_q: np.ndarray | None = None
 
@@ -423,9 +422,5 @@ class SimPlant:
         return d.qpos[a[0] : a[0] + 7].copy() if self.index.env_type == "free" else d.qpos[a].copy()
 
     def warnings(self) -> dict[str, int]:
-        """MuJoCo warnings raised since construction, by name (empty when there were none)."""
-        out = {}
-        for k, w in enumerate(self.data.warning):
-            if w.number > self._warnings0[k]:
-                out[mujoco.mjtWarning(k).name] = int(w.number - self._warnings0[k])
-        return out
+        """MuJoCo's warnings since the last reset (``mj_resetData`` clears them), by name: count."""
+        return {mujoco.mjtWarning(k).name: int(w.number) for k, w in enumerate(self.data.warning) if w.number}
