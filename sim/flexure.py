@@ -109,6 +109,15 @@ def flexure_terms(q: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 # Vectorised numpy backend
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b of (n, 3) arrays (np.cross costs ~15 µs per call at this size)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
 class NumpyFlexure:
     """All fingers at once in numpy: reads ``qpos``, writes the flexure entries of ``qfrc_applied``, the per-finger wrench ``F_f0`` (n×6, [N·m, N]) and pose ``R_f0f`` (n×3×3), ``s_f0f``
     (n×3 [m])."""
@@ -152,19 +161,26 @@ class NumpyFlexure:
         sn = np.sqrt((sv * sv).sum(1))
         cs = 0.5 * (R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0)
         th = np.arctan2(sn, cs)
-        small = th < _SERIES_BELOW
+        # θ/sinθ has no cancellation: closed form except at θ = 0. e(θ) cancels as 1/θ² − 1/θ²: its
+        # 4-term series below 0.1 rad (truncation < 1e-18), the closed form above (rounding < 2e-13).
+        ts = np.where(th > 1e-8, th, 1.0)
+        inv_f1 = np.where(th > 1e-8, ts / np.sin(ts), 1.0)
+        small = th < 0.1
         t2 = th * th
-        ts = np.where(small, 1.0, th)
-        inv_f1 = np.where(small, 1.0 / _horner(_F1, t2), ts / np.where(small, 1.0, np.sin(ts)))
-        e = np.where(small, _horner(_E, t2), 1.0 / ts**2 - np.cos(0.5 * ts) / (2.0 * ts * np.sin(0.5 * ts)))
+        tb = np.where(small, 1.0, th)
+        e = np.where(
+            small,
+            _E[0] + t2 * (_E[1] + t2 * (_E[2] + t2 * _E[3])),
+            1.0 / tb**2 - np.cos(0.5 * tb) / (2.0 * tb * np.sin(0.5 * tb)),
+        )
         w = sv * inv_f1[:, None]
-        wxs = np.cross(w, s)
-        v = s - 0.5 * wxs + e[:, None] * np.cross(w, wxs)
+        wxs = _cross(w, s)
+        v = s - 0.5 * wxs + e[:, None] * _cross(w, wxs)
         X = np.concatenate([w, v], 1)
         F = -np.einsum("nij,nj->ni", self.K, X)
         self.F_f0[:] = F
         m, f = F[:, :3], F[:, 3:]
-        mm = m - np.cross(s, f)
+        mm = m - _cross(s, f)
         # E columns: x̂, Rx(a)ŷ = (0, cos a, sin a), Rx(a)Ry(b)ẑ = (sin b, −sin a cos b, cos a cos b)
         tau = np.empty((self.n, 6))
         tau[:, :3] = f
