@@ -173,3 +173,42 @@ def test_wrist_hand_runs_the_cylinder_task():
         plant.step(0.002)
     assert plant.truth().env_q[0] - tr0.env_q[0] > 0.1
     assert plant.warnings() == {}
+
+
+@pytest.mark.parametrize(
+    "shape",
+    [
+        {"type": "ellipsoid", "semi_axes_m": [0.03, 0.03, 0.04]},
+        {"type": "box", "half_sizes_m": [0.03, 0.03, 0.03], "edge_radius_m": 0.008},
+    ],
+    ids=lambda s: s["type"],
+)
+def test_other_object_shapes_are_grasped(shape):
+    """Ellipsoid and rounded box (three slabs + twelve edge capsules) as free objects in the sphere task:
+    every dome touches after settling, and 0.5 s later the object is still held (no MuJoCo warning)."""
+    from qproll.config import BoxShape, EllipsoidShape
+
+    task = load_task(ROOT / "problems" / "sphere_reorient.yaml")
+    task.object.shape = EllipsoidShape(**shape) if shape["type"] == "ellipsoid" else BoxShape(**shape)
+    plant = SimPlant(task, sensors=False)
+    plant.reset()
+    z0 = plant.truth().T_wo[2, 3]
+    plant.step(0.5)
+    tr = plant.truth()
+    assert tr.in_contact.all()
+    assert abs(tr.T_wo[2, 3] - z0) < 1e-3
+    assert plant.warnings() == {}
+
+
+def test_prismatic_support():
+    from qproll.config import EnvironmentConfig
+
+    task = load_task(ROOT / "problems" / "cylinder_spin.yaml")
+    task.object.environment = EnvironmentConfig(type="prismatic", axis=[0, 0, 1], friction_loss=0.01)
+    plant = SimPlant(task, sensors=False)
+    plant.reset()
+    tr = plant.truth()
+    assert tr.in_contact.all() and tr.env_q.shape == (1,)
+    assert abs(tr.env_q[0]) < 2e-3  # held by friction against its weight, sagging with the flexures
+    assert np.allclose(tr.T_wo[:3, :3], np.eye(3))  # a slide does not rotate
+    assert plant.warnings() == {}
