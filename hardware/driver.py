@@ -24,6 +24,7 @@ import json
 import logging
 import math
 import os
+import sys
 import threading
 import time
 from collections import deque
@@ -134,6 +135,8 @@ class HandDriver:
             self.cfg.bind_host, self.cfg.bind_port, peer=(self.cfg.hand_host, self.cfg.hand_port), key=key
         )
         self._stop_io.clear()
+        # The I/O thread must get the GIL within a fraction of a period, not after the default 5 ms.
+        sys.setswitchinterval(min(sys.getswitchinterval(), self.cfg.period_s / 4))
         self._thread = threading.Thread(target=self._io_loop, name="hand-driver-io", daemon=True)
         self._thread.start()
         try:

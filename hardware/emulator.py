@@ -79,7 +79,10 @@ class EmulatorConfig(BaseModel):
     port: int = Field(47_100, ge=0, le=65_535)  # 0: any free port (printed on the READY line)
     key_file: Path | None = None
     rate_hz: Annotated[float, Field(gt=0.0)] = 1000.0  # hand tick: plant step + JOINT_STATE
-    command_timeout_s: Annotated[float, Field(gt=0.0)] = 0.05  # ACTIVE without a command ⇒ HOLD
+    # ACTIVE without a command ⇒ HOLD. The hand's watchdog is the backstop for a dead controller process:
+    # the driver's own watchdog reaches HOLD in ~15 ms at 500 Hz, so this is longer than that plus the
+    # stalls of a busy controller process (its I/O thread waits for the GIL during long C calls).
+    command_timeout_s: Annotated[float, Field(gt=0.0)] = 0.1
     stop_after_s: NonNeg = 0.2  # HOLD for this long without a command ⇒ STOPPED
     heartbeat_period_s: Annotated[float, Field(gt=0.0)] = 0.05
     max_duration_s: Annotated[float, Field(gt=0.0)] = 3600.0
@@ -558,7 +561,7 @@ def main(argv: Any = None) -> int:
     ap.add_argument(
         "--rate-hz", type=float, default=None, help="hand tick (default: one physics step, else 1000)"
     )
-    ap.add_argument("--command-timeout-s", type=float, default=0.05)
+    ap.add_argument("--command-timeout-s", type=float, default=0.1)
     ap.add_argument("--stop-after-s", type=float, default=0.2)
     ap.add_argument("--max-duration-s", type=float, default=3600.0)
     ap.add_argument("--idle-exit-s", type=float, default=None)

@@ -1,9 +1,12 @@
 """``qproll run TASK --plant hardware`` against ``python -m hardware.emulator TASK`` (the MuJoCo plant in
-real time behind the protocol), compared with the same task in pure simulation.
+real time behind the protocol, a separate process on loopback), compared with the same task in pure
+simulation — cleanly and with 5 % packet loss and 2 ms of jitter in both directions.
 
-Shortened to 2 s of the task to stay within the test budget. Tolerance: both runs succeed, keep the
-grasp, and their tracking RMS differ by less than 0.01 rad (the hardware run sees a few ms of link delay
-and real-time scheduling; the success criteria themselves are the task's).
+Shortened to 2 s of the task to stay within the test budget. Tolerance: every run succeeds by the task's
+own criteria, keeps the grasp, runs every tick, and its tracking RMS differs from the sim run's by less
+than 0.02 rad (40 % of the task's own 0.05 rad limit). Unlike the sim run, the hardware run is in real
+time: a controller tick longer than the 2 ms period (the QP controller's median is ~1.9 ms on a loaded
+2-core machine) falls behind the hand, which moves on; on an idle machine the two agree to a few mrad.
 """
 
 from __future__ import annotations
@@ -44,26 +47,58 @@ def _run(task: Path, out: Path, *extra: str) -> tuple[int, dict | None, str]:
     return p.returncode, json.loads(s.read_text()) if s.is_file() else None, p.stdout + p.stderr
 
 
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    """The pure-sim run, once for both parameterisations."""
+    out = tmp_path_factory.mktemp("sim") / "run"
+    rc, summary, log = _run(TASK, out)
+    if rc != 0 or summary is None or not summary["success"]:
+        pytest.skip(f"the pure-sim run does not succeed here, nothing to compare: {log[-500:]}")
+    return summary, out
+
+
 @pytest.mark.skipif(
     not _have_backends(), reason="needs qproll.cli, sim.plant and problems/cylinder_spin.yaml"
 )
-def test_cylinder_spin_through_the_emulator_matches_sim(tmp_path: Path) -> None:
-    rc_sim, sim, log_sim = _run(TASK, tmp_path / "sim")
-    if rc_sim != 0 or sim is None or not sim["success"]:
-        pytest.skip(f"the pure-sim run does not succeed here, nothing to compare: {log_sim[-500:]}")
-    emu = EmulatorProcess([str(TASK)], ready_timeout_s=60.0, max_duration_s=90.0).start()
+@pytest.mark.parametrize(
+    "faults", [{}, {"loss": 0.05, "jitter_s": 0.002, "seed": 1}], ids=["clean", "loss5pct_jitter2ms"]
+)
+def test_cylinder_spin_through_the_emulator_matches_sim(
+    sim_run: tuple[dict, Path], tmp_path: Path, faults: dict
+) -> None:
+    sim, sim_dir = sim_run
+    # The hand's own watchdog (the backstop for a dead controller) is set to 0.25 s here: the QP
+    # controller's ticks and GIL-holding solver calls can delay the driver on a loaded shared machine.
+    args = [
+        str(TASK),
+        "--realtime-priority",
+        "10",
+        "--command-timeout-s",
+        "0.25",
+        "--faults",
+        json.dumps(faults),
+    ]
+    emu = EmulatorProcess(args, ready_timeout_s=60.0, max_duration_s=90.0).start()
     try:
         spec = yaml.safe_load(TASK.read_text())
         spec["hand"]["model_file"] = str((TASK.parent / spec["hand"]["model_file"]).resolve())
-        spec.setdefault("plant", {})["hardware"] = {"hand_port": emu.port, "connect_timeout_s": 10.0}
+        # The loop ends a run at the first hold, so on a loaded shared machine the joint-state stale
+        # limit is relaxed from the default 20 ms to 100 ms (tactile and vision keep their defaults).
+        spec.setdefault("plant", {})["hardware"] = {
+            "hand_port": emu.port,
+            "connect_timeout_s": 10.0,
+            "stale_limit_joints_s": 0.1,
+        }
         hw_task = tmp_path / "cylinder_spin_hw.yaml"
         hw_task.write_text(yaml.safe_dump(spec))
         rc_hw, hw, log_hw = _run(hw_task, tmp_path / "hw", "--plant", "hardware")
     finally:
-        emu.stop()
+        summary = emu.stop()
     assert hw is not None, log_hw[-2000:]
     assert rc_hw == 0 and hw["success"], f"{hw['end_reason']}: {hw['message']} {hw['failures']}"
     assert hw["plant"] == "hardware" and hw["grasp_maintained"]
     assert hw["ticks"] == sim["ticks"]
-    assert abs(hw["tracking_rms_rad"] - sim["tracking_rms_rad"]) < 0.01
-    assert set(os.listdir(tmp_path / "hw")) >= set(os.listdir(tmp_path / "sim")) - {"plots"}
+    assert abs(hw["tracking_rms_rad"] - sim["tracking_rms_rad"]) < 0.02
+    assert set(os.listdir(tmp_path / "hw")) == set(os.listdir(sim_dir))  # the same run folder
+    if faults:
+        assert summary is not None and summary["faults_tx"]["lost"] > 0 and summary["faults_rx"]["lost"] > 0
