@@ -28,6 +28,8 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import casadi as ca
@@ -52,31 +54,35 @@ def _compiler() -> str | None:
 
 
 def compile_or_reason(
-    fn: ca.Function, name: str | None = None, flags: tuple[str, ...] = DEFAULT_FLAGS
+    fn: ca.Function | Sequence[ca.Function],
+    name: str | None = None,
+    flags: tuple[str, ...] = DEFAULT_FLAGS,
 ) -> tuple[Path | None, str]:
-    """Generate C for ``fn``, compile it (or find it in the cache); return (library path, note).
+    """Generate C for ``fn`` (one Function, or several into one library), compile it or find it in the
+    cache; return (library path, note).
 
     The path is ``None`` when there is no C compiler or the compilation fails; the note then says why
-    (for the caller's log). ``name`` is the file stem (default: the function's name); the C symbol is
-    always ``fn.name()``.
+    (for the caller's log). ``name`` is the file stem (default: the first function's name); the C symbols
+    are the functions' names.
     """
-    stem = name or fn.name()
+    fns = [fn] if isinstance(fn, ca.Function) else list(fn)
+    stem = name or fns[0].name()
     with tempfile.TemporaryDirectory(prefix="qproll_codegen_") as tmp:
-        c_name = f"{fn.name()}.c"
+        c_name = "generated.c"  # the generator wants an identifier; the stem names the library
         gen = ca.CodeGenerator(c_name, {"with_header": False})
-        gen.add(fn)
+        for f in fns:
+            gen.add(f)
         gen.generate(tmp + os.sep)
         c_file = Path(tmp) / c_name
         source = c_file.read_bytes()
         cc = _compiler()
         if cc is None:
             return None, f"no C compiler found (CC={os.environ.get('CC', '')!r}, gcc, cc)"
-        key = hashlib.sha256(source + ca.__version__.encode() + " ".join((cc, *flags)).encode()).hexdigest()[
-            :16
-        ]
-        target = cache_dir() / f"{stem}_{key}.so"
+        key = hashlib.sha256(source + ca.__version__.encode() + " ".join((cc, *flags)).encode()).hexdigest()
+        target = cache_dir() / f"{stem}_{key[:16]}.so"
         if target.is_file():
             return target, f"cached {target.name}"
+        t0 = time.perf_counter()
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, part = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
@@ -97,24 +103,29 @@ def compile_or_reason(
             return None, f"C compilation of {stem} failed ({cc}): {err[-1] if err else e}"
         except (OSError, subprocess.SubprocessError) as e:
             return None, f"C compilation of {stem} failed ({cc}): {e}"
-    return target, f"compiled {target.name}"
+    return target, f"compiled {target.name} in {time.perf_counter() - t0:.1f} s"
 
 
 def compile_function(
-    fn: ca.Function, name: str | None = None, flags: tuple[str, ...] = DEFAULT_FLAGS
+    fn: ca.Function | Sequence[ca.Function], name: str | None = None, flags: tuple[str, ...] = DEFAULT_FLAGS
 ) -> Path | None:
     """The cached shared library of ``fn`` (compiled on first use), or ``None`` if it cannot be built."""
     return compile_or_reason(fn, name, flags)[0]
 
 
 def load_compiled(
-    fn: ca.Function, name: str | None = None, flags: tuple[str, ...] = DEFAULT_FLAGS
+    fn: ca.Function | Sequence[ca.Function],
+    name: str | None = None,
+    flags: tuple[str, ...] = DEFAULT_FLAGS,
+    symbol: str | None = None,
 ) -> tuple[ca.Function | None, str]:
-    """(``casadi.external`` of the compiled ``fn``, note), or (None, why not)."""
+    """(``casadi.external`` of the compiled function ``symbol`` (default: the first), note), or
+    (None, why not)."""
     path, note = compile_or_reason(fn, name, flags)
     if path is None:
         return None, note
+    sym = symbol or (fn.name() if isinstance(fn, ca.Function) else fn[0].name())
     try:
-        return ca.external(fn.name(), str(path)), note
+        return ca.external(sym, str(path)), note
     except RuntimeError as e:
-        return None, f"loading {path.name} failed: {e}"
+        return None, f"loading {sym} from {path.name} failed: {e}"

@@ -25,6 +25,7 @@ Run ``python -m qproll.mechanics_fast`` for the benchmark (old path vs the build
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -44,9 +45,10 @@ from qproll.surfaces import Cylinder, Ellipsoid, Fingertip, Plane, Sphere, Surfa
 __all__ = ["BACKENDS", "FLAGS", "RateSystemBuilder", "bench", "joint_dofs", "rate_function"]
 
 BACKENDS = ("auto", "compiled", "numpy")
-FLAGS = ("-O3", "-ffp-contract=off", "-fPIC", "-shared")
-"""Compiler flags of the rate function: its C is small (the finger part is one loop body), so -O3
-compiles in about as long as -O1 (~1 s) and evaluates ~25% faster."""
+FLAGS = ("-O2", "-ffp-contract=off", "-fPIC", "-shared")
+"""Compiler flags of the rate functions. Measured for the library of the eight bundled functions on the
+2-core VM under load: -O1 compiles in 3.9 s and evaluates 3 fingers in 8.1 µs, -O2 5.3 s / 6.3 µs,
+-O3 7.2 s / 5.9 µs (the compile happens once per machine; the evaluation every tick)."""
 
 # joint dofs k of each environment kind (grasp.EnvironmentJoint): V_o = Sζ with S 6×k
 _JOINT_DOFS = {"free": 6, "hinge": 1, "screw": 1, "prismatic": 1, "fixed": 0}
@@ -174,55 +176,58 @@ def _rowmajor(M: ca.SX) -> ca.SX:
     return ca.vec(ca.densify(M).T)
 
 
-def _surface_kind(surface: Surface | None) -> str:
-    """The surfaces whose shape operator the compiled function evaluates itself; others are an input."""
-    for cls, kind in ((Sphere, "sphere"), (Cylinder, "cylinder"), (Plane, "plane"), (Ellipsoid, "ellipsoid")):
-        if type(surface) is cls:
-            return kind
-    return "input"
+_SURFACE_CODES = {Plane: 1.0, Sphere: 2.0, Cylinder: 3.0, Ellipsoid: 4.0}
 
 
-def _surface_params(surface: Surface, kind: str) -> tuple[float, float, float]:
-    """The surface's numbers as the compiled function takes them (radius, or 1/a² of an ellipsoid)."""
-    if kind in ("sphere", "cylinder"):
-        return (surface.radius_m, 0.0, 0.0)  # type: ignore[attr-defined]
-    if kind == "ellipsoid":
-        a2 = surface.semi_axes_m * surface.semi_axes_m  # type: ignore[attr-defined]
-        return tuple(1.0 / a2)
-    return (0.0, 0.0, 0.0)
+def _surface_input(surface: Surface) -> np.ndarray:
+    """(code, 3 numbers) telling the compiled function which shape operator to evaluate: 0 = the S_b
+    input (computed by the surface in numpy), Plane 1, Sphere 2 and Cylinder 3 (radius), Ellipsoid 4
+    (1/a²). Only these exact classes are evaluated inside (a subclass may change the shape)."""
+    code = _SURFACE_CODES.get(type(surface), 0.0)
+    out = np.zeros(4)
+    out[0] = code
+    if code in (2.0, 3.0):
+        out[1] = surface.radius_m  # type: ignore[attr-defined]
+    elif code == 4.0:
+        a = surface.semi_axes_m  # type: ignore[attr-defined]
+        out[1:] = 1.0 / (a * a)
+    return out
 
 
-def _shape_operator(kind: str, q: ca.SX, par: ca.SX) -> ca.SX:
-    """S in {o} at the surface point q, as qproll.surfaces computes it (Sphere, Cylinder, Plane, Ellipsoid)."""
+def _shape_operator(code: ca.SX, S_in: ca.SX, q: ca.SX, par: ca.SX) -> ca.SX:
+    """S in {o} at the surface point q: the input S_in (code 0) or as qproll.surfaces computes it for a
+    Plane (1), Sphere (2, par = radius), Cylinder (3, par = radius) or Ellipsoid (4, par = 1/a²)."""
     I3 = ca.SX.eye(3)
-    if kind == "plane":
-        return ca.SX.zeros(3, 3)
-    if kind == "sphere":
-        n = q / ca.sqrt(ca.dot(q, q))
-        return (I3 - n @ n.T) / par[0]
-    if kind == "cylinder":
-        d = ca.hypot(q[0], q[1])
-        n = ca.vertcat(q[0] / d, q[1] / d, 0.0)
-        S = I3 - n @ n.T
-        S[2, 2] = 0.0
-        return S / par[0]
-    # ellipsoid φ = Σ x_i²/a_i² − 1: ∇φ = 2 q/a², ∇²φ = diag(2/a²), S = P∇²φP/‖∇φ‖
+    n = q / ca.sqrt(ca.dot(q, q))
+    S_sphere = (I3 - n @ n.T) / par[0]
+    d = ca.hypot(q[0], q[1])
+    n = ca.vertcat(q[0] / d, q[1] / d, 0.0)
+    S_cyl = I3 - n @ n.T
+    S_cyl[2, 2] = 0.0
+    S_cyl = S_cyl / par[0]
+    # ellipsoid φ = Σ x_i²/a_i² − 1: ∇φ = 2q/a², ∇²φ = diag(2/a²), S = P∇²φP/‖∇φ‖
     g = 2.0 * par * q
     gn = ca.sqrt(ca.dot(g, g))
     n = g / gn
     P = I3 - n @ n.T
-    return P @ ca.diag(2.0 * par) @ P / gn
+    S_ell = P @ ca.diag(2.0 * par) @ P / gn
+    # if_else selects without arithmetic: the unused branches (which may divide by 0) do not leak
+    out = ca.if_else(code == 4.0, S_ell, S_in)
+    out = ca.if_else(code == 3.0, S_cyl, out)
+    out = ca.if_else(code == 2.0, S_sphere, out)
+    return ca.if_else(code == 1.0, ca.SX.zeros(3, 3), out)
 
 
-def _finger_function(k: int, exact: bool, surface: str) -> ca.Function:
+@functools.cache
+def _finger_function(exact: bool) -> ca.Function:
     """Terms and Ω blocks of one finger (mechanics.finger_terms and the finger's part of assemble)."""
     Twa, Taf0, Twf, Two = (ca.SX.sym(s, 16) for s in ("T_wa", "T_af0", "T_wf", "T_wo"))
     Ksp = ca.SX.sym("K_spr", 36)
     r = ca.SX.sym("radius")
     p, nrm = ca.SX.sym("p", 3), ca.SX.sym("n", 3)
-    Sb = ca.SX.sym("S_b", 9) if surface == "input" else ca.SX.sym("surface", 3)
+    Sb = ca.SX.sym("S_b", 9)
+    surf = ca.SX.sym("surface", 4)
     F = ca.SX.sym("F_con", 6)
-    St = ca.SX.sym("S_T", k, 6)  # Sᵀ (a row-major 6×k numpy S, read column-major)
     K = ca.reshape(Ksp, 6, 6).T
     I3 = ca.SX.eye(3)
     # flexure (§3.1): T_f0w = (T_wa T_af0)⁻¹, X = log(T_f0w T_wf)^∨
@@ -247,7 +252,7 @@ def _finger_function(k: int, exact: bool, surface: str) -> ca.Function:
     Kw = A.T @ KA
     # contact (§2.1): S_o = R_o S_b R_oᵀ, S_f = (I − nnᵀ)/r, C = −B A⁻¹ Bᵀ [n]
     Ro, to = _pose(Two)
-    S_b = ca.reshape(Sb, 3, 3).T if surface == "input" else _shape_operator(surface, Ro.T @ (p - to), Sb)
+    S_b = _shape_operator(surf[0], ca.reshape(Sb, 3, 3).T, Ro.T @ (p - to), surf[1:])
     S_o = Ro @ S_b @ Ro.T
     S_f = (I3 - nrm @ nrm.T) / r
     use_x = ca.fabs(nrm[0]) < 0.9
@@ -267,47 +272,45 @@ def _finger_function(k: int, exact: bool, surface: str) -> ca.Function:
     G = ca.horzcat(-px, I3)
     fx, mx = _skew(F[3:]), _skew(F[:3])
     W = ca.vertcat(ca.horzcat(mx, fx), ca.horzcat(fx, ca.SX.zeros(3, 3)))
-    S = St.T
     pure = -P @ Kw
     pure[:, :3] = pure[:, :3] + fx @ C
     blk = ca.vertcat(pure, G)
-    Vo_coef = ca.horzcat(-fx @ (px + C), fx)
-    zblk = ca.vertcat(Vo_coef @ S, -G @ S) if k > 0 else ca.SX(6, 0)
+    # coefficients of V_o in the finger's rows; times S they are the ζ columns
+    Vo = ca.vertcat(ca.horzcat(-fx @ (px + C), fx), -G)
     terms = [Kw, W, P, G, C, S_o, S_f, p, nrm, F[3:], X, A]
     out_terms = ca.vertcat(*[_rowmajor(t) for t in terms])
-    ins = [Twa, Taf0, Twf, Ksp, r, p, nrm, Sb, F, Two] + ([St] if k > 0 else [])
-    outs = [out_terms, ca.densify(blk), ca.densify(zblk), ca.densify(Kw - W), ca.densify(-P), conforming, det]
-    return ca.Function("qproll_rate_finger", ins, outs, {"cse": True})
+    ins = [Twa, Taf0, Twf, Ksp, r, p, nrm, Sb, surf, F, Two]
+    outs = [out_terms, blk, Vo, Kw - W, -P, conforming, det]
+    name = f"qproll_rate_finger_{'exact' if exact else 'approx'}"
+    return ca.Function(name, ins, [ca.densify(o) for o in outs], {"cse": True})
 
 
-def rate_function(n: int, k: int, exact: bool = True, surface: str = "input") -> ca.Function:
+def rate_function(n: int, k: int, exact: bool = True) -> ca.Function:
     """The casadi Function of one tick for n fingers and a k-dof environment joint.
 
     Inputs (numpy C-ordered, per finger stacked along the first axis): T_wa, T_af0, T_wf (n×4×4),
-    K_spr (n×6×6), radius (n), p_w, n_w (n×3), S_b (n×3×3, shape operator in {o} at the contact; for
-    ``surface`` "sphere", "cylinder", "plane" or "ellipsoid" instead the surface's numbers (3), see
-    ``_surface_params``, and S_b is evaluated inside),
-    F_con (n×6), T_wo (4×4), mass/gravity/COM (m [kg], g (3) [m/s²], c_o (3) [m]), S (6×k) and
-    N (6×(6−k)); inputs of size zero are omitted. Output: one flat vector: per finger the fields of
-    FingerTerms (row-major, in the order of ``_FIELDS``), then Ω_f&o, Ω_a, D, W_g (row-major), then the
-    number of conforming contacts, per finger a conforming flag (1/0) and det A (§2.1).
+    K_spr (n×6×6), radius (n), p_w, n_w (n×3), S_b (n×3×3: the shape operator in {o} at each contact,
+    used when the surface code is 0), surface (code, 3 numbers; see ``_surface_input``), F_con (n×6),
+    T_wo (4×4), mass/gravity/COM (m [kg], g (3) [m/s²], c_o (3) [m]), S (6×k) and N (6×(6−k)); inputs of
+    size zero are omitted. Output: one flat vector: per finger the fields of FingerTerms (row-major, in
+    the order of ``_FIELDS``), then Ω_f&o, Ω_a, D, W_g (row-major), then the number of conforming
+    contacts, per finger a conforming flag (1/0) and det A (§2.1).
     """
-    fin = _finger_function(k, exact, surface)
+    fin = _finger_function(exact)
     m = 6 * (n + 1)
     sym = ca.MX.sym
     Twa, Taf0, Twf = sym("T_wa", 16, n), sym("T_af0", 16, n), sym("T_wf", 16, n)
     Ksp, r = sym("K_spr", 36, n), sym("radius", 1, n)
     p, nrm, F = sym("p_w", 3, n), sym("n_w", 3, n), sym("F_con", 6, n)
-    Sb = sym("S_b", 9, n) if surface == "input" else sym("surface", 3)
+    Sb, surf = sym("S_b", 9, n), sym("surface", 4)
     Two, grav = sym("T_wo", 16), sym("mass_g_com", 7)
     St, Nt = sym("S_T", k, 6), sym("N_T", 6 - k, 6)
-    ins = [Twa, Taf0, Twf, Ksp, r, p, nrm, Sb, F, Two, grav]
-    fargs = [Twa, Taf0, Twf, Ksp, r, p, nrm, Sb, F, Two] + ([St] if k > 0 else [])
+    ins = [Twa, Taf0, Twf, Ksp, r, p, nrm, Sb, surf, F, Two, grav]
     if k > 0:
         ins.append(St)
     if k < 6:
         ins.append(Nt)
-    terms, blk, zblk, KW, mP, conf, det = fin.map(n, "serial")(*fargs)
+    terms, blk, Vo, KW, mP, conf, det = fin.map(n, "serial")(Twa, Taf0, Twf, Ksp, r, p, nrm, Sb, surf, F, Two)
     # gravity (§3.5): W_g = [[[mg][c], −[mg]], [0, 0]], c = R_o c_o + t_o
     Ro, to = ca.reshape(Two, 4, 4).T[:3, :3], ca.reshape(Two, 4, 4).T[:3, 3]
     mg = grav[0] * grav[1:4]
@@ -323,7 +326,7 @@ def rate_function(n: int, k: int, exact: bool = True, surface: str = "input") ->
         r0 = 6 * i
         Om[r0 : r0 + 6, r0 : r0 + 6] = blk[:, 6 * i : 6 * i + 6]
         if k > 0:
-            Om[r0 : r0 + 6, 6 * n : 6 * n + k] = zblk[:, k * i : k * i + k]
+            Om[r0 : r0 + 6, 6 * n : 6 * n + k] = Vo[:, 6 * i : 6 * i + 6] @ St.T
         Om[obj, r0 : r0 + 6] = ca.reshape(terms[:36, i], 6, 6).T
         Oa[r0 : r0 + 6, r0 : r0 + 6] = KW[:, 6 * i : 6 * i + 6]
         Oa[obj, r0 : r0 + 6] = KW[:, 6 * i : 6 * i + 6]
@@ -343,7 +346,7 @@ def rate_function(n: int, k: int, exact: bool = True, surface: str = "input") ->
         conf.T,
         det.T,
     )
-    name = f"qproll_rates_n{n}_k{k}_{surface}_{'exact' if exact else 'approx'}"
+    name = f"qproll_rates_n{n}_k{k}_{'exact' if exact else 'approx'}"
     return ca.Function(name, ins, [ca.densify(out)])
 
 
@@ -364,20 +367,37 @@ class _Constants:
     env: EnvironmentJoint
 
 
+# One library holds the exact-stiffness rate functions of every (fingers, joint dofs) below, so that one
+# compilation serves any hand of up to four fingers on any joint kind but "fixed"; other sizes and
+# exact=False get a library each.
+_BUNDLE_FINGERS = (1, 2, 3, 4)
+_BUNDLE_DOFS = (1, 6)
+
+
+def _compiled_rate_function(n: int, k: int, exact: bool) -> tuple[ca.Function | None, str]:
+    """The compiled rate function for (n, k, exact) from its cached library, or (None, why not)."""
+    tag = "exact" if exact else "approx"
+    if exact and n in _BUNDLE_FINGERS and k in _BUNDLE_DOFS:
+        fns = [rate_function(nn, kk, exact) for nn in _BUNDLE_FINGERS for kk in _BUNDLE_DOFS]
+        lib = f"qproll_rates_{tag}"
+    else:
+        fns = [rate_function(n, k, exact)]
+        lib = fns[0].name()
+    return load_compiled(fns, lib, flags=FLAGS, symbol=f"qproll_rates_n{n}_k{k}_{tag}")
+
+
 class RateSystemBuilder:
     """Builds (terms, system) of the rate equations each tick into reused buffers (module docstring).
 
     Made once per task. :meth:`build` takes a :class:`~qproll.grasp.GraspState`; :meth:`build_arrays`
     takes only what changes per tick (stacked arrays) after :meth:`set_constants`, and skips building the
-    state.
+    state. The object's shape operator is evaluated inside the compiled function for an exact
+    :class:`~qproll.surfaces.Plane`, :class:`~qproll.surfaces.Sphere`, :class:`~qproll.surfaces.Cylinder`
+    or :class:`~qproll.surfaces.Ellipsoid`, and by the surface (numpy) for any other.
 
     Args:
         n_fingers: number of fingers in contact.
         env_kind: the environment joint kind ("free", "hinge", "screw", "prismatic", "fixed").
-        surface: the object's surface. For an exact :class:`~qproll.surfaces.Sphere`,
-            :class:`~qproll.surfaces.Cylinder`, :class:`~qproll.surfaces.Plane` or
-            :class:`~qproll.surfaces.Ellipsoid` the compiled function evaluates the shape operator itself;
-            for any other (or ``None``) the surface evaluates it in numpy each tick.
         exact: keep J_l⁻¹(X) in K_w (as :func:`~qproll.mechanics.finger_terms`).
         backend: "auto" (compiled if a C compiler works, else numpy), "compiled" (raise if it cannot be
             built) or "numpy".
@@ -388,14 +408,7 @@ class RateSystemBuilder:
         compile_time_s: wall time of code generation, compilation (or cache look-up) and loading [s].
     """
 
-    def __init__(
-        self,
-        n_fingers: int,
-        env_kind: str,
-        surface: Surface | None = None,
-        exact: bool = True,
-        backend: str = "auto",
-    ):
+    def __init__(self, n_fingers: int, env_kind: str, exact: bool = True, backend: str = "auto"):
         if backend not in BACKENDS:
             raise InvalidInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if n_fingers < 1:
@@ -403,14 +416,12 @@ class RateSystemBuilder:
         self.n = int(n_fingers)
         self.k = joint_dofs(env_kind)
         self.exact = exact
-        self.surface_kind = _surface_kind(surface)
-        self._surface_type = type(surface)
         self._consts: _Constants | None = None
         self._ev = None
         self.backend, self.note = "numpy", "numpy backend requested"
         t0 = time.perf_counter()
         if backend != "numpy":
-            fn, note = load_compiled(rate_function(self.n, self.k, exact, self.surface_kind), flags=FLAGS)
+            fn, note = _compiled_rate_function(self.n, self.k, exact)
             if fn is None:
                 if backend == "compiled":
                     raise RuntimeError(f"the compiled rate equations are not available: {note}")
@@ -427,13 +438,15 @@ class RateSystemBuilder:
         self._K = np.zeros((n, 6, 6))
         self._r = np.zeros(n)
         self._p, self._nrm = np.zeros((n, 3)), np.zeros((n, 3))
-        self._Sb = np.zeros((n, 3, 3) if self.surface_kind == "input" else 3)
+        self._Sb = np.zeros((n, 3, 3))
+        self._surf = np.zeros(4)
         self._F = np.zeros((n, 6))
         self._T_wo = np.zeros((4, 4))
         self._grav = np.zeros(7)
         self._S, self._N = np.zeros((6, k)), np.zeros((6, 6 - k))
-        ins = [self._T_wa, self._T_af0, self._T_wf, self._K, self._r, self._p, self._nrm, self._Sb, self._F]
-        ins += [self._T_wo, self._grav] + ([self._S] if k > 0 else []) + ([self._N] if k < 6 else [])
+        ins = [self._T_wa, self._T_af0, self._T_wf, self._K, self._r, self._p, self._nrm, self._Sb]
+        ins += [self._surf, self._F, self._T_wo, self._grav]
+        ins += ([self._S] if k > 0 else []) + ([self._N] if k < 6 else [])
         sizes = [n * _FINGER_LEN, m * m, m * 6 * n, m * m, 36, 1, n, n]
         self._out = np.zeros(sum(sizes))
         if fn.nnz_out(0) != self._out.size or [fn.nnz_in(j) for j in range(fn.n_in())] != [
@@ -495,7 +508,7 @@ class RateSystemBuilder:
             np.array(gravity_w, dtype=float).reshape(3),
             env,
         )
-        self._check(len(c.fingertips), env, surface)
+        self._check(len(c.fingertips), env)
         self._consts = c
         if self._ev is not None:
             self._T_af0[:] = c.T_af0
@@ -503,15 +516,10 @@ class RateSystemBuilder:
             self._r[:] = [t.radius_m for t in c.fingertips]
             self._set_object(surface, c.mass_kg, c.gravity_w, c.com_o, env)
 
-    def _check(self, n: int, env: EnvironmentJoint, surface: Surface) -> None:
+    def _check(self, n: int, env: EnvironmentJoint) -> None:
         if n != self.n or env.k != self.k:
             raise InvalidInputError(
                 f"this builder is for {self.n} fingers and a {self.k}-dof joint, got {n} and {env.k}"
-            )
-        if self.surface_kind != "input" and type(surface) is not self._surface_type:
-            raise InvalidInputError(
-                f"this builder evaluates a {self._surface_type.__name__}'s shape operator, got a "
-                f"{type(surface).__name__}"
             )
 
     def _set_object(
@@ -529,8 +537,7 @@ class RateSystemBuilder:
         self._S[:] = env.S
         self._N[:] = env.N
         self.system.S, self.system.N = env.S, env.N
-        if self.surface_kind != "input":
-            self._Sb[:] = _surface_params(surface, self.surface_kind)
+        self._surf[:] = _surface_input(surface)
 
     # -- per tick -------------------------------------------------------------------------------------
     def build(self, state: GraspState) -> tuple[list[FingerTerms], RateSystem]:
@@ -538,9 +545,9 @@ class RateSystemBuilder:
 
         Raises:
             ContactError: a conforming contact (no rolling map), naming the finger.
-            InvalidInputError: the state does not have this builder's fingers, joint dofs or surface type.
+            InvalidInputError: the state does not have this builder's number of fingers or joint dofs.
         """
-        self._check(state.n_fingers, state.env, state.surface)
+        self._check(state.n_fingers, state.env)
         if self._ev is None:
             terms = mechanics.finger_terms(state, self.exact)
             return terms, mechanics.assemble(state, self.exact, terms)
@@ -594,7 +601,7 @@ class RateSystemBuilder:
         return self._evaluate(c.surface)
 
     def _evaluate(self, surface: Surface) -> tuple[list[FingerTerms], RateSystem]:
-        if self.surface_kind == "input":
+        if self._surf[0] == 0.0:
             # contact points in {o}: q_o = R_oᵀ(p − t_o), one row per finger
             q_o = (self._p - self._T_wo[:3, 3]) @ self._T_wo[:3, :3]
             for i in range(self.n):
@@ -643,7 +650,7 @@ def bench(n_fingers: int = 3, ticks: int = 3000, env_kind: str = "hinge", seed: 
         com_o=np.array([0.002, 0.0, 0.001]),
         env=EnvironmentJoint(env_kind) if env_kind != "free" else None,
     )
-    builder = RateSystemBuilder(n, state.env.kind, state.surface)
+    builder = RateSystemBuilder(n, state.env.kind)
     fs = state.fingers
     builder.set_constants(
         state.surface,
