@@ -224,7 +224,7 @@ class OsqpBackend(SolverBackend):
             verbose=False,
             eps_abs=self.tolerance,
             eps_rel=self.tolerance,
-            polishing=True,
+            polishing=False,  # its "polishing not needed" notice is printed even when not verbose
             warm_starting=True,
             max_iter=20000,
             time_limit=self.time_limit_s,
@@ -266,10 +266,12 @@ class OsqpBackend(SolverBackend):
 
 def _tolerance_kwargs(solver: str, tol: float) -> dict[str, float]:
     """The tolerance settings of the solvers qpsolvers wraps, by their own names."""
-    if solver in ("osqp", "piqp", "scs"):
+    if solver in ("osqp", "scs"):
         return {"eps_abs": tol, "eps_rel": tol}
+    if solver == "piqp":
+        return {"eps_abs": tol, "eps_rel": 0.0, "eps_duality_gap_abs": tol, "eps_duality_gap_rel": 0.0}
     if solver == "proxqp":
-        return {"eps_abs": tol, "eps_rel": 0.0}
+        return {"eps_abs": tol, "eps_rel": 0.0, "check_duality_gap": True, "eps_duality_gap_abs": tol}
     if solver == "clarabel":
         return {"tol_feas": tol, "tol_gap_abs": tol, "tol_gap_rel": tol}
     if solver == "daqp":

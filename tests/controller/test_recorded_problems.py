@@ -1,0 +1,85 @@
+"""Every available solver reaches the same solution, within its tolerance, on QPs recorded from closed-loop
+runs of the cylinder task (a normal run and an aggressive one with many rows active)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qproll.controller import QPController
+from qproll.kinematics import HandKinematics
+from qproll.qp.data import QPData, QPStatus
+from qproll.qp.solvers import available_solvers, make_backend
+
+SOLVERS = available_solvers()
+# Joint-rate agreement with the reference [rad/s]. The joint-rate regulariser ρ = 1e-5 leaves H with
+# eigenvalues ~1e-5, so a solver stopping at a KKT residual ε is off by up to ~ε/ρ along those directions.
+# Measured worst cases on this set at ε = 1e-9: daqp 1e-13, quadprog 8e-12, proxqp 3e-5 (native) /
+# 1.5e-7 (qpsolvers, duality-gap check on), osqp 6e-5 / 9e-5, piqp 1.9e-4, clarabel 5e-3.
+# The tolerances below are those with a margin of ~3.
+X_TOL = {"daqp": 1e-10, "qpsolvers:daqp": 1e-10, "qpsolvers:quadprog": 1e-10, "proxqp": 1e-4}
+X_TOL |= {"qpsolvers:proxqp": 1e-6, "qpsolvers:piqp": 6e-4, "qpsolvers:clarabel": 1.5e-2}
+X_TOL |= {"osqp": 2e-4, "qpsolvers:osqp": 3e-4}
+
+
+@pytest.fixture(scope="module")
+def recorded(cylinder_start, tmp_path_factory):
+    """Hard condensed QPs of two short closed-loop runs (normal and aggressive motion)."""
+    from sim.plant import SimPlant
+
+    task0, _, _ = cylinder_start
+    fast = task0.model_copy(deep=True)
+    fast.motion.waypoints[1].t_s = 0.1  # 0.35 rad in 0.1 s: acceleration limits active
+    problems, active = [], 0
+    for task in (task0, fast):
+        plant = SimPlant(task)
+        obs = plant.reset()
+        c = QPController(task, HandKinematics.from_task(task, joint_names=plant.joint_names))
+        c.reset(obs)
+        path = tmp_path_factory.mktemp("rec") / "qp.npz"
+        c.record_qp(path)
+        for _ in range(120):
+            plant.write(c.step(obs))
+            plant.step(c.dt)
+            obs = plant.read()
+        c.record_qp(None)
+        plant.close()
+        d = np.load(path)
+        for k in range(0, d["H"].shape[0], 8):
+            qp = QPData.from_arrays(
+                {key: d[key][k] for key in ("H", "g", "A", "b", "C", "l", "u", "lb", "ub")}
+            )
+            problems.append((qp, str(d["status"][k])))
+            if problems[-1][1] != "optimal":
+                continue
+            x = d["x"][k]
+            Cx = qp.C @ x
+            active += int(np.sum(np.isclose(Cx, qp.u, atol=1e-9)) + np.sum(np.isclose(Cx, qp.l, atol=1e-9)))
+            active += int(np.sum(np.isclose(x, qp.ub, atol=1e-12)) + np.sum(np.isclose(x, qp.lb, atol=1e-12)))
+    assert active > 0, "the recorded set should have active constraints"
+    assert sum(st == "optimal" for _, st in problems) >= 20
+    return problems
+
+
+def _reference(qp: QPData) -> np.ndarray:
+    r = make_backend("daqp", tolerance=1e-12).solve(qp)
+    assert r.status is QPStatus.OPTIMAL
+    return r.x.copy()
+
+
+@pytest.mark.parametrize("name", SOLVERS)
+def test_solver_reaches_the_reference_on_recorded_problems(name, recorded):
+    backend = make_backend(name, tolerance=1e-9, time_limit_s=1.0)
+    tol = X_TOL.get(name, 1e-3)
+    for qp, recorded_status in recorded:
+        r = backend.solve(qp)
+        if recorded_status != "optimal":  # the hard QP was infeasible (the controller went elastic)
+            assert r.status is not QPStatus.OPTIMAL
+            continue
+        assert r.status is QPStatus.OPTIMAL, r.message
+        x_ref = _reference(qp)
+        assert np.abs(r.x - x_ref).max() <= tol
+        _, ineq = qp.residuals(r.x)
+        assert ineq <= 1e-6
+        f_ref = qp.objective(x_ref)
+        assert qp.objective(r.x) <= f_ref + 1e-6 * abs(f_ref) + 1e-8
