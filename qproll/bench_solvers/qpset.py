@@ -173,11 +173,16 @@ def _compact(stack: np.ndarray) -> np.ndarray:
     return stack[:1] if np.array_equal(stack, np.broadcast_to(stack[:1], stack.shape)) else stack
 
 
-def save_set(qps: QPSet, path: str | Path) -> Path:
-    """Write ``qps`` to ``path``: one compressed npz if the name ends in .npz, else a directory."""
+def save_set(qps: QPSet, path: str | Path, dtype: type = np.float64) -> Path:
+    """Write ``qps`` to ``path``: one compressed npz if the name ends in .npz, else a directory.
+
+    ``dtype=np.float32`` stores the npz's matrix values and vectors in single precision (half the
+    size; the shipped sets): the stored problem is then the rounded one, and every reference is computed
+    on what is read back, which is float64 again. The directory form is always float64.
+    """
     path = Path(path)
     if path.suffix == ".npz":
-        _save_npz(qps, path)
+        _save_npz(qps, path, dtype)
     else:
         _save_dir(qps, path)
     return path
@@ -187,17 +192,18 @@ def _meta(qps: QPSet) -> dict[str, Any]:
     return {"name": qps.name, **qps.meta}
 
 
-def _save_npz(qps: QPSet, path: Path) -> None:
-    out: dict[str, np.ndarray] = {"format": np.array(FORMAT), "meta_json": np.array(json.dumps(_meta(qps)))}
+def _save_npz(qps: QPSet, path: Path, dtype: type) -> None:
+    meta = _meta(qps) | {"stored_dtype": np.dtype(dtype).name}
+    out: dict[str, np.ndarray] = {"format": np.array(FORMAT), "meta_json": np.array(json.dumps(meta))}
     for key in _MATRICES:
         stack = getattr(qps, key)
         _, rows, cols = np.nonzero(np.any(stack != 0.0, axis=0, keepdims=True))
         out[f"{key}_shape"] = np.array(stack.shape[1:], dtype=np.int64)
         out[f"{key}_rows"] = rows.astype(np.int32)
         out[f"{key}_cols"] = cols.astype(np.int32)
-        out[f"{key}_vals"] = _compact(stack[:, rows, cols])
+        out[f"{key}_vals"] = _compact(stack[:, rows, cols].astype(dtype))
     for key in _VECTORS:
-        out[key] = _compact(getattr(qps, key))
+        out[key] = _compact(getattr(qps, key).astype(dtype))
     out["x_prev"] = qps.x_prev
     out["t_s"] = qps.t_s
     out["var_names"] = np.array(qps.var_names, dtype=str)
@@ -243,6 +249,8 @@ def load_set(path: str | Path, name: str | None = None) -> QPSet:
     if path.is_dir():
         return _load_dir(path, name)
     with np.load(path, allow_pickle=False) as z:
+        if "format" not in z.files and {"H", "g", "C", "layout_variables_names"} <= set(z.files):
+            return _from_controller_recording(z, name or path.stem)
         if "format" not in z.files or str(z["format"]) != FORMAT:
             raise ValueError(f"{path}: not a {FORMAT} file (keys {sorted(z.files)[:8]}...)")
         meta = json.loads(str(z["meta_json"]))
@@ -252,10 +260,10 @@ def load_set(path: str | Path, name: str | None = None) -> QPSet:
             shape = tuple(int(s) for s in z[f"{key}_shape"])
             vals = np.broadcast_to(z[f"{key}_vals"], (N, z[f"{key}_vals"].shape[1]))
             stack = np.zeros((N, *shape))
-            stack[:, z[f"{key}_rows"], z[f"{key}_cols"]] = vals
+            stack[:, z[f"{key}_rows"], z[f"{key}_cols"]] = vals.astype(np.float64)
             arrays[key] = stack
         for key in _VECTORS:
-            arrays[key] = np.array(np.broadcast_to(z[key], (N, z[key].shape[1])))
+            arrays[key] = np.array(np.broadcast_to(z[key], (N, z[key].shape[1])), dtype=np.float64)
         flags = {k.removeprefix("flag_"): z[k].copy() for k in z.files if k.startswith("flag_")}
         return QPSet(
             name=name or meta.pop("name", path.stem),
@@ -267,8 +275,47 @@ def load_set(path: str | Path, name: str | None = None) -> QPSet:
             eq_names=tuple(str(s) for s in z["eq_names"]),
             ineq_names=tuple(str(s) for s in z["ineq_names"]),
             flags=flags,
-            meta={k: v for k, v in meta.items() if k != "name"},
+            meta={k: v for k, v in meta.items() if k not in ("name", "stored_dtype")}
+            | {"stored_dtype": meta.get("stored_dtype", "float64")},
         )
+
+
+def _from_controller_recording(z: Any, name: str) -> QPSet:
+    """A set from the npz the controller's ``record_qp`` hook writes (qproll.controller): stacked H, g,
+    A, b, C, l, u, lb, ub, the controller's solution ``x``, ``x_prev``, per-tick ``status`` and the
+    layout blocks; statuses become flags (``flag_relaxed`` …), ``x`` is kept in ``meta`` as absent."""
+    N, n = z["g"].shape
+    blocks = [
+        (str(nm), int(a), int(b))
+        for nm, (a, b) in zip(z["layout_variables_names"], z["layout_variables_ranges"], strict=True)
+    ]
+    var_names = names_from_blocks(blocks)
+    row_names = tuple(str(s) for s in z["row_names"]) if "row_names" in z.files else ()
+    status = z["status"].astype(str) if "status" in z.files else np.full(N, "optimal")
+    flags = {str(st): status == st for st in np.unique(status) if st != "optimal"}
+    dt = float(z["dt_s"]) if "dt_s" in z.files else 1.0
+    return QPSet(
+        name=name,
+        P=z["H"].copy(),
+        q=z["g"].copy(),
+        A=z["A"].copy() if "A" in z.files else np.zeros((N, 0, n)),
+        b=z["b"].copy() if "b" in z.files else np.zeros((N, 0)),
+        C=z["C"].copy(),
+        l=z["l"].copy(),
+        u=z["u"].copy(),
+        lb=z["lb"].copy(),
+        ub=z["ub"].copy(),
+        x_prev=z["x_prev"].copy() if "x_prev" in z.files else np.full((N, n), np.nan),
+        t_s=z["t_s"].copy() if "t_s" in z.files else np.arange(N) * dt,
+        var_names=var_names,
+        joint_rate_idx=joint_rate_indices(var_names),
+        ineq_names=row_names,
+        flags=flags,
+        meta={
+            "source": "qproll.controller record_qp",
+            "soft_rows": z["soft_rows"].tolist() if "soft_rows" in z.files else [],
+        },
+    )
 
 
 def _load_dir(path: Path, name: str | None) -> QPSet:
