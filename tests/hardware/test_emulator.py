@@ -191,6 +191,11 @@ def test_hand_holds_then_stops_when_the_controller_process_dies() -> None:
             ctl.wait(timeout=5)
         emu.stop()
     assert hold is not None and stop is not None
+    print(
+        f"\nhand watchdog: hold {hold['since_last_command_s'] * 1e3:.2f} ms after the last command "
+        f"({(hold['t_wall'] - t_kill) * 1e3:.2f} ms after the kill), stop {stop['since_last_command_s'] * 1e3:.2f} ms "
+        f"({(stop['t_wall'] - t_kill) * 1e3:.2f} ms); configured {timeout_s * 1e3:.0f} / {(timeout_s + stop_after_s) * 1e3:.0f} ms"
+    )
     assert hold["reason"] == "COMMAND_TIMEOUT" and stop["reason"] == "COMMAND_TIMEOUT"
     # Measured by the hand from its last command: never early; late by at most one hand tick plus
     # scheduling (10 ms of slack for a loaded 2-core machine; typically ~1 ms, see the report).
@@ -220,9 +225,15 @@ def test_driver_watchdog_repeats_holds_then_stops_a_late_controller() -> None:
             # One repeat per I/O tick. Never early; late by at most 15 ms (a loaded machine delays the
             # I/O thread; on an idle one the figures are within ~0.2 ms, see the report).
             late = d.cfg.late_after_s
+            print(
+                f"\ndriver watchdog after the last fresh command: repeat {first[SupervisorState.REPEAT] * 1e3:.2f} ms, "
+                f"hold {first[SupervisorState.HOLD] * 1e3:.2f} ms, stop {first[SupervisorState.STOP] * 1e3:.2f} ms "
+                f"(configured {late * 1e3:.1f}, +5 x {DT * 1e3:.0f}, +100 ms)"
+            )
             assert late <= first[SupervisorState.REPEAT] < late + DT + 0.015
             assert 4 * DT <= first[SupervisorState.HOLD] - first[SupervisorState.REPEAT] < 5 * DT + 0.015
-            assert 0.1 <= first[SupervisorState.STOP] - first[SupervisorState.HOLD] < 0.1 + 0.015
+            # (the log stamps each row just after the supervisor decided: 1 ms of allowance below)
+            assert 0.099 <= first[SupervisorState.STOP] - first[SupervisorState.HOLD] < 0.1 + 0.015
             assert d.termination_reason is TerminationReason.COMMAND_TIMEOUT
             assert d.read().hold_reason.startswith("stop: command_timeout")
             assert {r.wire_mode for r in rows} == {WireMode.TRACK, WireMode.HOLD, WireMode.STOP}
