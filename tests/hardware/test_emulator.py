@@ -149,6 +149,26 @@ def test_closed_loop_with_5pct_loss_and_2ms_jitter() -> None:
     assert np.abs(np.subtract(hw["final_q_rad"], sim["final_q_rad"])).max() < 0.04
 
 
+def test_duplicated_reordered_and_corrupted_datagrams_are_counted_not_used() -> None:
+    faults = {"duplicate": 0.05, "reorder": 0.05, "corrupt": 0.02, "seed": 5}
+    emu = emulator(faults=faults).start()
+    try:
+        d = driver(emu.port)
+        try:
+            hw = run_loop(d, RATE, 1.0, SineController())
+            assert_no_hold_during_the_run(d)
+            c = d.ep.counters
+            assert c.duplicates > 0 and c.out_of_order > 0 and c.rejected["bad_crc"] > 0
+        finally:
+            d.close()
+    finally:
+        s = emu.stop()
+    r = s["transport"]["rejected_by_reason"]
+    assert r.get("bad_crc", 0) > 0 and r.get("duplicate", 0) > 0  # the hand side rejects them too
+    assert s["faults_tx"]["corrupted"] > 0 and s["faults_rx"]["reordered"] > 0
+    assert hw["hold_ticks"] == 0 and hw["tracking_rms_rad"] < 0.01
+
+
 # -- watchdogs ---------------------------------------------------------------------------------------------
 
 _CONTROLLER = """
