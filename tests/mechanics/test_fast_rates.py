@@ -141,7 +141,7 @@ def test_compiled_matches_reference(n: int, kind: str) -> None:
 def test_build_arrays_matches_reference(kind: str) -> None:
     rng = np.random.default_rng(7)
     n = 3
-    for backend in ("compiled", "numpy"):
+    for backend in ("compiled", "interpreted", "numpy"):
         builder = RateSystemBuilder(n, kind, backend=backend)
         for surface in SURFACES:
             state = random_state(rng, n, kind, surface, ANGLES[2:5])
@@ -207,7 +207,7 @@ class Concave(Sphere):
         return -super().shape_operator(q_o)
 
 
-@pytest.mark.parametrize("backend", ["compiled", "numpy"])
+@pytest.mark.parametrize("backend", ["compiled", "interpreted", "numpy"])
 def test_conforming_contact_names_the_finger(backend: str) -> None:
     rng = np.random.default_rng(2)
     state = random_state(rng, 3, "hinge", Concave(0.0127), [0.1, 0.2, 0.3])
@@ -218,25 +218,27 @@ def test_conforming_contact_names_the_finger(backend: str) -> None:
 
 
 def test_fallback_without_compiler(monkeypatch, tmp_path) -> None:
-    """No compiler (CC names a missing command, empty cache): numpy is used and the note says why."""
+    """No compiler (CC names a missing command, empty cache): casadi's interpreter runs the same graph,
+    the note says why; "compiled" raises."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     builder = RateSystemBuilder(3, "hinge")
-    assert builder.backend == "numpy"
+    assert builder.backend == "interpreted"
     assert "not available" in builder.note and "no C compiler" in builder.note
-    state = random_state(np.random.default_rng(4), 3, "hinge", Cylinder(0.03), [0.1, 0.2, 0.3])
-    _, system = builder.build(state)
-    np.testing.assert_array_equal(system.Omega_fo, mechanics.assemble(state).Omega_fo)
+    rng = np.random.default_rng(4)
+    for surface in SURFACES[:2] + SURFACES[-1:]:
+        state = random_state(rng, 3, "hinge", surface, [0.1, 1.3, 2.9])
+        assert_same_rates(*builder.build(state), state)
     with pytest.raises(RuntimeError, match="no C compiler"):
         RateSystemBuilder(3, "hinge", backend="compiled")
 
 
 def test_fallback_when_compilation_fails(monkeypatch, tmp_path) -> None:
-    """A compiler that fails: numpy is used, the note carries the failure, no partial file is left."""
+    """A compiler that fails: the interpreter is used, the note carries the failure, no file is left."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setenv("CC", "false")
     builder = RateSystemBuilder(2, "free")
-    assert builder.backend == "numpy"
+    assert builder.backend == "interpreted"
     assert "compilation" in builder.note and "failed" in builder.note
     assert list((tmp_path / "qproll" / "codegen").iterdir()) == []
 
