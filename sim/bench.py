@@ -95,7 +95,8 @@ def bench_sim(
     Per control tick (``tick_s``, default 1/loop.rate_hz): ``write`` the scripted target, ``step``, and
     (with ``sensors``) ``read`` the observation. The script is precomputed, so it costs only a table
     look-up. Returns simulated seconds, wall seconds, ``real_time_factor`` (simulated time per wall-clock
-    second), µs per physics step, the same for the physics alone (``mj_step`` + flexure law) measured
+    second), the same per CPU second of this process (``real_time_factor_cpu``, steadier on a shared
+    machine), µs per physics step, the same for the physics alone (``mj_step`` + flexure law) measured
     right after (a reference on a loaded machine), and the MuJoCo warnings seen. ``flexure_backend`` as in
     :class:`~sim.plant.SimPlant`.
     """
@@ -107,13 +108,13 @@ def bench_sim(
     targets = np.array([script(k * tick) for k in range(n_ticks)])
     dq = np.zeros(targets.shape[1])
     t_sim0 = plant.time
-    w0 = time.perf_counter()
+    w0, c0 = time.perf_counter(), time.process_time()
     for k in range(n_ticks):
         plant.write(Command(t=plant.time, q_des=targets[k], dq_des=dq))
         plant.step(tick)
         if sensors:
             plant.read()
-    wall = time.perf_counter() - w0
+    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     sim_s = plant.time - t_sim0
     steps = round(sim_s / plant.model.opt.timestep)
     # Reference on the same machine at the same moment: the physics alone (mj_step + the flexure law,
@@ -136,6 +137,8 @@ def bench_sim(
         "simulated_s": sim_s,
         "wall_s": wall,
         "real_time_factor": sim_s / wall,
+        "cpu_s": cpu,
+        "real_time_factor_cpu": sim_s / cpu,
         "us_per_physics_step": 1e6 * wall / max(steps, 1),
         "us_per_bare_mj_step": 1e6 * bare,
         "bare_real_time_factor": m.opt.timestep / bare,
@@ -190,13 +193,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--flexure-backend", default="auto", choices=["auto", "compiled", "numpy"])
     args = ap.parse_args(argv)
-    print(f"{'task':20s} {'sensors':8s} {'flexure':9s} {'RTF':>6s} {'µs/step':>8s} {'physics µs':>11s}")
+    print(
+        f"{'task':20s} {'sensors':8s} {'flexure':9s} {'RTF':>6s} {'RTF/cpu':>8s} {'µs/step':>8s} {'physics µs':>11s}"
+    )
     for path in args.tasks:
         task = load_task(path)
         for sensors in (False, True):
             r = bench_sim(task, args.seconds, sensors, flexure_backend=args.flexure_backend)
             print(
                 f"{r['task']:20s} {sensors!s:8s} {r['flexure_backend']:9s} {r['real_time_factor']:6.1f} "
+                f"{r['real_time_factor_cpu']:8.1f} "
                 f"{r['us_per_physics_step']:8.1f} {r['us_per_bare_mj_step']:11.1f} {r['warnings'] or ''}"
             )
     return 0
