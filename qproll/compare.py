@@ -66,10 +66,10 @@ __all__ = [
 ]
 
 CONTROLLERS = ("qp", "feedforward", "feedforward+feedback")
-# Keys a scenario may not set: compare sets them per run.
-_RESERVED = ("controller.kind", "plant.seed", "plant.kind")
-# Sensor noise is on in every comparison run (the scenario may change its size, not switch it off).
+# Sensor noise is on in every comparison run (a scenario may change its size, not switch it off).
 _NOISE_ON = {"plant.sim.tactile.noise": True, "plant.sim.vision.noise": True}
+# Keys a scenario may not set: compare sets them per run.
+_RESERVED = ("controller.kind", "plant.seed", "plant.kind", *_NOISE_ON)
 
 
 class OverrideError(QprollError, ValueError):
@@ -223,8 +223,7 @@ def scenario_task(
         data = yaml.safe_load(p.read_text())
     except (OSError, yaml.YAMLError) as e:
         raise ConfigError(str(p), [("", None, f"cannot read the task file: {e}")]) from None
-    ov: dict[str, Any] = dict(_NOISE_ON)
-    ov.update(scenario.overrides)
+    ov: dict[str, Any] = {**scenario.overrides, **_NOISE_ON}
     if controller is not None:
         ov["controller.kind"] = controller
     if seed is not None:
