@@ -32,16 +32,16 @@ CONFORMING_RTOL = 1e-9
 
 def tangent_basis(n: np.ndarray) -> np.ndarray:
     """A 3×2 orthonormal basis B = [t₁ t₂] of the plane ⟂ n, with t₁ × t₂ = n."""
-    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    t1 = a - (a @ n) * n
-    t1 /= math.sqrt(float(t1 @ t1))
-    B = np.empty((3, 2))
-    B[:, 0] = t1
-    # n × t1 written out: np.cross costs several µs per call, and this runs per finger per tick
-    B[0, 1] = n[1] * t1[2] - n[2] * t1[1]
-    B[1, 1] = n[2] * t1[0] - n[0] * t1[2]
-    B[2, 1] = n[0] * t1[1] - n[1] * t1[0]
-    return B
+    # t₁ = a − (a·n)n with a = e_x (or e_y near ±e_x), t₂ = n × t₁, in plain floats: this runs per
+    # finger per tick, and numpy's per-call cost dwarfs the arithmetic
+    n0, n1, n2 = n.tolist() if isinstance(n, np.ndarray) else n
+    if abs(n0) < 0.9:
+        x, y, z = 1.0 - n0 * n0, -n0 * n1, -n0 * n2
+    else:
+        x, y, z = -n1 * n0, 1.0 - n1 * n1, -n1 * n2
+    s = math.sqrt(x * x + y * y + z * z)
+    x, y, z = x / s, y / s, z / s
+    return np.array([[x, n1 * z - n2 * y], [y, n2 * x - n0 * z], [z, n0 * y - n1 * x]])
 
 
 def rolling_map(S_o: np.ndarray, S_f: np.ndarray, n: np.ndarray, finger: int | None = None) -> np.ndarray:
@@ -57,16 +57,17 @@ def rolling_map(S_o: np.ndarray, S_f: np.ndarray, n: np.ndarray, finger: int | N
         ContactError: A = Bᵀ(S_o + S_f)B is singular (a conforming contact).
     """
     B = tangent_basis(n)
-    A = B.T @ (S_o + S_f) @ B
-    scale = max(abs(A[0, 0]) + abs(A[1, 1]), float(np.abs(S_f).max()), 1e-300)
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    # plain floats for the 2×2 algebra: numpy scalars cost more than the arithmetic
+    a00, a01, a10, a11 = (B.T @ (S_o + S_f) @ B).ravel().tolist()
+    scale = max(abs(a00) + abs(a11), float(np.abs(S_f).max()), 1e-300)
+    det = a00 * a11 - a01 * a10
     if abs(det) <= CONFORMING_RTOL * scale * scale:
         where = "" if finger is None else f" at finger {finger}"
         raise ContactError(
             f"conforming contact{where}: the relative curvature A = Bᵀ(S_o + S_f)B is singular "
             f"(det {det:.3e}); the rolling map C does not exist"
         )
-    Ainv = np.array([[A[1, 1], -A[0, 1]], [-A[1, 0], A[0, 0]]]) / det
+    Ainv = np.array([[a11 / det, -a01 / det], [-a10 / det, a00 / det]])
     return -B @ Ainv @ B.T @ skew(n)
 
 

@@ -92,7 +92,9 @@ def _jinv_coef(theta: float) -> float:
 
 def skew(x: np.ndarray) -> np.ndarray:
     """The 3×3 skew matrix [x] with [x]y = x × y."""
-    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+    # plain floats: building an array from numpy scalars costs more than the conversion
+    a, b, c = x.tolist() if isinstance(x, np.ndarray) else x
+    return np.array([[0.0, -c, b], [c, 0.0, -a], [-b, a, 0.0]])
 
 
 def vee3(S: np.ndarray) -> np.ndarray:
@@ -145,12 +147,17 @@ def wrench_matrix(F: np.ndarray) -> np.ndarray:
 
     A wrench carried along with a body of twist V changes at Ḟ = −ad_VᵀF = −W(F)V.
     """
-    A = np.zeros((6, 6))
-    f = skew(F[3:])
-    A[:3, :3] = skew(F[:3])
-    A[:3, 3:] = f
-    A[3:, :3] = f
-    return A
+    m1, m2, m3, f1, f2, f3 = F.tolist() if isinstance(F, np.ndarray) else F
+    return np.array(
+        [
+            [0.0, -m3, m2, 0.0, -f3, f2],
+            [m3, 0.0, -m1, f3, 0.0, -f1],
+            [-m2, m1, 0.0, -f2, f1, 0.0],
+            [0.0, -f3, f2, 0.0, 0.0, 0.0],
+            [f3, 0.0, -f1, 0.0, 0.0, 0.0],
+            [-f2, f1, 0.0, 0.0, 0.0, 0.0],
+        ]
+    )
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:
@@ -217,11 +224,14 @@ def _q_block(w: np.ndarray, v: np.ndarray) -> np.ndarray:
         + ½(f₄(θ) − 3f₅(θ))([ω][v][ω]² + [ω]²[v][ω]),
     where ½(f₄ − 3f₅) = Σ_k (−1)^k (k+1) θ^{2k}/(2k+5)! = (2θ − 3sinθ + θcosθ)/(2θ⁵).
     """
-    theta = math.sqrt(float(w @ w))
-    W, Vs = skew(w), skew(v)
+    W = skew(w)
+    return _q_from(W, skew(v), W @ W, math.sqrt(float(w @ w)))
+
+
+def _q_from(W: np.ndarray, Vs: np.ndarray, WW: np.ndarray, theta: float) -> np.ndarray:
+    """:func:`_q_block` from [ω], [v], [ω]² and θ = ‖ω‖ (shared with the caller's J(ω) or J(ω)⁻¹)."""
     WV, VW = W @ Vs, Vs @ W
     WVW = WV @ W
-    WW = W @ W
     f3, f4, f5 = _f(3, theta), _f(4, theta), _f(5, theta)
     return (
         0.5 * Vs
@@ -243,11 +253,15 @@ def left_jacobian_se3(X: np.ndarray) -> np.ndarray:
 
 def left_jacobian_se3_inv(X: np.ndarray) -> np.ndarray:
     """J_l(X)⁻¹ = [[J⁻¹, 0], [−J⁻¹QJ⁻¹, J⁻¹]] (6×6, MR ordering)."""
-    Ji = left_jacobian_so3_inv(X[:3])
+    w = X[:3]
+    theta = math.sqrt(float(w @ w))
+    W = skew(w)
+    WW = W @ W
+    Ji = _I3 - 0.5 * W + _jinv_coef(theta) * WW
     out = np.zeros((6, 6))
     out[:3, :3] = Ji
     out[3:, 3:] = Ji
-    out[3:, :3] = -Ji @ _q_block(X[:3], X[3:]) @ Ji
+    out[3:, :3] = -Ji @ _q_from(W, skew(X[3:]), WW, theta) @ Ji
     return out
 
 

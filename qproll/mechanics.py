@@ -81,14 +81,20 @@ def finger_terms(state: GraspState, exact: bool = True) -> list[FingerTerms]:
         A = Ad(T_f0w)
         KA = fs.K_spr @ (left_jacobian_se3_inv(X) @ A if exact else A)
         p, n, F = fs.p_w, fs.n_w, fs.F_con
-        px = skew(p)
-        P = np.hstack([_I3, -px])
-        G = np.hstack([-px, _I3])
+        P, G = _moment_and_velocity_selectors(p)
         S_o = R_o @ state.surface.shape_operator(R_o.T @ (p - t_o)) @ R_o.T
         S_f = fs.fingertip.shape_operator_world(n)
         C = rolling_map(S_o, S_f, n, finger=i)
         out.append(FingerTerms(A.T @ KA, wrench_matrix(F), P, G, C, S_o, S_f, p, n, F[3:], X, A))
     return out
+
+
+def _moment_and_velocity_selectors(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """P = [I, −[p]] and G = [−[p], I] (3×6), written out (np.hstack costs more than the entries)."""
+    a, b, c = p.tolist()
+    P = np.array([[1.0, 0.0, 0.0, 0.0, c, -b], [0.0, 1.0, 0.0, -c, 0.0, a], [0.0, 0.0, 1.0, b, -a, 0.0]])
+    G = np.array([[0.0, c, -b, 1.0, 0.0, 0.0], [-c, 0.0, a, 0.0, 1.0, 0.0], [b, -a, 0.0, 0.0, 0.0, 1.0]])
+    return P, G
 
 
 def gravity_matrix(state: GraspState) -> np.ndarray:
@@ -217,7 +223,9 @@ def assemble(state: GraspState, exact: bool = True, terms: list[FingerTerms] | N
         # pure-force rows: P Ḟ + [f] ṗ = 0 with ṗ = G V_o + C(ω_f − ω_o)
         Om[r : r + 3, c : c + 6] = -t.P @ t.K
         Om[r : r + 3, c : c + 3] += fx @ t.C
-        Vo_coef = np.hstack([-fx @ (skew(t.p) + t.C), fx])
+        Vo_coef = np.empty((3, 6))
+        Vo_coef[:, :3] = -fx @ (skew(t.p) + t.C)
+        Vo_coef[:, 3:] = fx
         Om[r : r + 3, zc] = Vo_coef @ S
         # rolling rows: G (V_f − V_o) = 0
         Om[r + 3 : r + 6, c : c + 6] = t.G
