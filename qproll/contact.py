@@ -34,7 +34,7 @@ def tangent_basis(n: np.ndarray) -> np.ndarray:
     """A 3×2 orthonormal basis B = [t₁ t₂] of the plane ⟂ n, with t₁ × t₂ = n."""
     # t₁ = a − (a·n)n with a = e_x (or e_y near ±e_x), t₂ = n × t₁, in plain floats: this runs per
     # finger per tick, and numpy's per-call cost dwarfs the arithmetic
-    n0, n1, n2 = n.tolist() if isinstance(n, np.ndarray) else n
+    n0, n1, n2 = n.tolist() if isinstance(n, np.ndarray) and n.shape == (3,) else (n[0], n[1], n[2])
     if abs(n0) < 0.9:
         x, y, z = 1.0 - n0 * n0, -n0 * n1, -n0 * n2
     else:

@@ -93,7 +93,7 @@ def _jinv_coef(theta: float) -> float:
 def skew(x: np.ndarray) -> np.ndarray:
     """The 3×3 skew matrix [x] with [x]y = x × y."""
     # plain floats: building an array from numpy scalars costs more than the conversion
-    a, b, c = x.tolist() if isinstance(x, np.ndarray) else x
+    a, b, c = x.tolist() if isinstance(x, np.ndarray) and x.shape == (3,) else (x[0], x[1], x[2])
     return np.array([[0.0, -c, b], [c, 0.0, -a], [-b, a, 0.0]])
 
 
@@ -147,7 +147,7 @@ def wrench_matrix(F: np.ndarray) -> np.ndarray:
 
     A wrench carried along with a body of twist V changes at Ḟ = −ad_VᵀF = −W(F)V.
     """
-    m1, m2, m3, f1, f2, f3 = F.tolist() if isinstance(F, np.ndarray) else F
+    m1, m2, m3, f1, f2, f3 = F.tolist() if isinstance(F, np.ndarray) and F.shape == (6,) else F[:6]
     return np.array(
         [
             [0.0, -m3, m2, 0.0, -f3, f2],

@@ -91,7 +91,7 @@ def finger_terms(state: GraspState, exact: bool = True) -> list[FingerTerms]:
 
 def _moment_and_velocity_selectors(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """P = [I, −[p]] and G = [−[p], I] (3×6), written out (np.hstack costs more than the entries)."""
-    a, b, c = p.tolist()
+    a, b, c = p.tolist() if isinstance(p, np.ndarray) and p.shape == (3,) else (p[0], p[1], p[2])
     P = np.array([[1.0, 0.0, 0.0, 0.0, c, -b], [0.0, 1.0, 0.0, -c, 0.0, a], [0.0, 0.0, 1.0, b, -a, 0.0]])
     G = np.array([[0.0, c, -b, 1.0, 0.0, 0.0], [-c, 0.0, a, 0.0, 1.0, 0.0], [b, -a, 0.0, 0.0, 0.0, 1.0]])
     return P, G
