@@ -44,6 +44,9 @@ __all__ = ["Controller", "FeedforwardController", "QPController", "TickInfo", "m
 
 # Ω_f&o counts as near-singular for the condensed form below this σ_min/σ_max; the full form is used.
 NEAR_SINGULAR_REL = 1e-9
+# σ_min of the condensed object matrix is evaluated every SIGMA_EVERY ticks on the compiled path (an SVD
+# is a tenth of the tick; exact singularity is caught every tick by the non-finite check)
+SIGMA_EVERY = 8
 FULL_FORM_SOLVER = "proxqp"
 
 
@@ -272,6 +275,10 @@ class QPController(_Base):
                 self.problem.assembler = assembler
         self._recorder: _QPRecorder | None = None
         self._V_des = np.zeros(6)
+        self._sigma, self._near_singular = math.nan, False
+        lay = self.problem.hard.layout
+        self._rows_friction, self._rows_normal = lay.ineq("friction"), lay.ineq("normal_force")
+        self._rows_cap = lay.ineq("sensing_cap")
 
     # -- constants -------------------------------------------------------------------------------
     def _set_constants(self) -> None:
@@ -376,7 +383,7 @@ class QPController(_Base):
         if not sensed.ok:
             return self._hold(obs, sensed.hold_reasons, t_start, info)
         t = obs.t - self.t0
-        q, P = self.sensing.kin.q, self.problem.P
+        q = self.sensing.kin.q
         fast = (
             self.problem.assembler is not self.problem.reference_assembler and self.formulation == "condensed"
         )
@@ -386,11 +393,14 @@ class QPController(_Base):
             hard = self.problem.assemble(None, q, self.dq_cmd)
             L = self.problem.assembler.L
             self._V_des[:] = self.problem.assembler.V_des
-            ok = bool(np.isfinite(L).all() and np.isfinite(P.Mmap).all() and np.isfinite(hard.H).all())
-            if ok:
+            # a singular or non-finite physics solve shows in L and, through M, in H and g
+            ok = math.isfinite(L.sum() + hard.H.sum() + hard.g.sum())
+            if ok and self.seq % SIGMA_EVERY == 0:
                 sv = np.linalg.svd(L, compute_uv=False)
-                info.sigma_min = float(sv[-1])
-                ok = sv[-1] >= NEAR_SINGULAR_REL * sv[0]
+                self._sigma = float(sv[-1])
+                self._near_singular = sv[-1] < NEAR_SINGULAR_REL * sv[0]
+            info.sigma_min = self._sigma
+            ok = ok and not self._near_singular
             if not ok:
                 info.notes = (*info.notes, "near-singular grasp: reference mechanics and the full QP")
                 fast = False
@@ -438,7 +448,7 @@ class QPController(_Base):
         info.phases_s["solve"] = time.perf_counter() - t_asm
         if self._recorder is not None:
             self._recorder.add(hard if not use_full else None, res, info)
-        if res.status is not QPStatus.OPTIMAL or not np.all(np.isfinite(x)):
+        if res.status is not QPStatus.OPTIMAL or not math.isfinite(x.sum()):
             why = f"QP {res.status.value}" + (f" ({res.message})" if res.message else "")
             if res.status is QPStatus.INFEASIBLE:
                 why += "; the elastic QP failed too"
@@ -468,23 +478,15 @@ class QPController(_Base):
         """Predicted V_o and the per-finger margins at t + Δt, from the limit rows at the solution."""
         s, P, prob = self.sizes, self.problem.P, self.problem
         info.V_o_pred = P.S @ x[s.zeta]
-        hard = prob.hard
-        Cx = hard.C @ dtheta if qp is not None else None
-        n, m = s.n, s.facets
-        fn, fm, cm = np.zeros(n), np.zeros(n), np.zeros(n)
-        lim_rows = {b[0]: slice(b[1], b[2]) for b in hard.layout.ineq_rows}
-        if Cx is None:  # full form: evaluate the rows on x
-            Cx = prob.full_qp.C @ x
-            l, u = prob.full_qp.l, prob.full_qp.u
-        else:
-            l, u = hard.l, hard.u
-        fr, nr, cr = lim_rows["friction"], lim_rows["normal_force"], lim_rows["sensing_cap"]
-        for i in range(n):
-            rows = slice(fr.start + i * m, fr.start + (i + 1) * m)
-            fm[i] = float(np.min(u[rows] - Cx[rows]))
-            fn[i] = P.fn_bounds[0] - l[nr.start + i] + Cx[nr.start + i]
-            cm[i] = Cx[cr.start + i] - l[cr.start + i]
-        info.normal_force_n, info.friction_margin, info.cap_margin = fn, fm, cm
+        if qp is not None:
+            hard = prob.hard
+            Cx, l, u = hard.C @ dtheta, hard.l, hard.u
+        else:  # full form: evaluate the rows on x
+            Cx, l, u = prob.full_qp.C @ x, prob.full_qp.l, prob.full_qp.u
+        fr, nr, cr = self._rows_friction, self._rows_normal, self._rows_cap
+        info.friction_margin = (u[fr] - Cx[fr]).reshape(s.n, s.facets).min(axis=1)
+        info.normal_force_n = P.fn_bounds[0] - l[nr] + Cx[nr]
+        info.cap_margin = Cx[cr] - l[cr]
 
 
 def _surface_kind(surface) -> str:

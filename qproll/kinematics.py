@@ -15,6 +15,7 @@ MJCF caveat: Pinocchio reads only the first body under ``<worldbody>``; the hand
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -149,7 +150,7 @@ class HandKinematics:
 
     def update(self, q: np.ndarray) -> None:
         """Forward kinematics and anchor Jacobians at joint positions ``q`` (caller's joint order)."""
-        if q.shape != (self.nq,) or not np.isfinite(q).all():
+        if q.shape != (self.nq,) or not math.isfinite(q.sum()):
             require_shape(q, (self.nq,), "joint positions q")
         if self._identity_order:
             self._q_model[:] = q

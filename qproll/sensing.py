@@ -133,10 +133,9 @@ class GraspSensing:
     def _tactile_usable(r) -> bool:
         if not (r.valid and r.in_contact) or r.stale:
             return False
-        # one sum carries any NaN or inf of the frame
-        if not math.isfinite(r.T_af.sum() + r.nu_f.sum() + r.F_con_a.sum()):
-            return False
-        if abs(r.F_con_a).max() > MAX_SANE_WRENCH:
+        # NaN fails every comparison below, so each test also rejects non-finite entries
+        F = r.F_con_a
+        if not (F @ F < MAX_SANE_WRENCH**2 and math.isfinite(r.T_af.sum())):
             return False
         return abs(float(r.nu_f @ r.nu_f) - 1.0) < 1e-3
 
@@ -147,7 +146,7 @@ class GraspSensing:
         if obs.hold_reason:
             out.hold_reasons.append(f"plant asks to hold: {obs.hold_reason}")
         j = obs.joints
-        if j.stale or j.q.shape != (self.kin.nq,) or not np.isfinite(j.q).all():
+        if j.stale or j.q.shape != (self.kin.nq,) or not math.isfinite(j.q.sum()):
             out.hold_reasons.append("joint reading stale or invalid")
             return out
         if len(obs.tactile) != self.n:

@@ -13,6 +13,8 @@ position (clamped), which is always defined.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig
 
@@ -73,7 +75,7 @@ class CommandSmoother:
         """
         self.interventions.clear()
         target = np.clip(dq_target, -self.v_max, self.v_max)
-        if not np.all(np.isfinite(target)):
+        if not math.isfinite(target.sum()):
             self.interventions.append("non-finite rate target: holding")
             target = np.zeros(self.n)
         self._inp.target_velocity = target.tolist()
@@ -100,7 +102,9 @@ class CommandSmoother:
             np.clip(self.q, self.q_min, self.q_max, out=self.q)
             self.dq[hit] = 0.0
             self.ddq[hit] = 0.0
-        self._write_state()
+            self._write_state()
+        else:
+            self._out.pass_to_input(self._inp)
         return True
 
     def hold(self) -> bool:

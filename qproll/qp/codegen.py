@@ -5,7 +5,8 @@ and called through casadi's zero-copy buffer interface.
 The one input is the parameter vector ``P.flat`` (its raw and task fields; the physics fields are
 computed inside). The outputs are written straight into the hard QP's arrays and the condensation map:
 
-    H (n_q×n_q), g, Cᵀ (n_q×m, i.e. C row-major), l, u, Mmapᵀ (i.e. Mmap row-major), m₀, L (6×6), V_o*
+    H (n_q×n_q), g, Cᵀ (n_q×m, i.e. C row-major), l, u, Mmapᵀ (i.e. Mmap row-major), m₀, L (6×6), V_o*,
+    lb, ub (joint bounds I3) and the number of joints whose acceleration band gave way
 
 The artefact is built on first use into ``$QPROLL_CACHE`` (default ``$XDG_CACHE_HOME/qproll`` or
 ``~/.cache/qproll``), keyed by the problem structure, the generating source and the casadi version. Without
@@ -33,7 +34,7 @@ from qproll.qp.params import ParamLayout, Params
 __all__ = ["CompiledAssembler", "build_function", "cache_dir", "make_assembler"]
 
 _SOURCES = (assembly, limits, physics_sx, rows, tasks, sys.modules[__name__])
-_CFLAGS = ("-O2", "-fPIC", "-shared")
+_CFLAGS = ("-O3", "-fPIC", "-shared")
 
 
 def cache_dir() -> Path:
@@ -61,10 +62,15 @@ def build_function(problem) -> ca.Function:
     sym, P = layout.symbolic()
     L = physics_sx.fill_physics(P)
     H, g, C, l, u = assembly.condensed(P, problem.tasks, problem.limits)
-    outs = [H, g, C.T, l, u, P.Mmap.T, P.m0, L, P.V_des]
+    lb, ub, conflicts = physics_sx.joint_bounds(P)
+    outs = [H, g, C.T, l, u, P.Mmap.T, P.m0, L, P.V_des, lb, ub, np.array([conflicts], dtype=object)]
     sx = [ca.densify(physics_sx.to_sx_matrix(o[:, None] if o.ndim == 1 else o)) for o in outs]
     return ca.Function(
-        "qproll_assembly", [sym], sx, ["p"], ["H", "g", "Ct", "l", "u", "Mt", "m0", "L", "V_des"]
+        "qproll_assembly",
+        [sym],
+        sx,
+        ["p"],
+        ["H", "g", "Ct", "l", "u", "Mt", "m0", "L", "V_des", "lb", "ub", "conflicts"],
     )
 
 
@@ -134,8 +140,10 @@ class CompiledAssembler:
         P: Params = problem.P
         self._L = np.zeros((6, 6))
         self.V_des = np.zeros(6)
+        self.conflicts = np.zeros(1)
         # C and Mmap are row-major, which is the column-major layout of their transposes
         self._outs = [hard.H, hard.g, hard.C, hard.l, hard.u, P.Mmap, P.m0, self._L, self.V_des]
+        self._outs += [hard.lb, hard.ub, self.conflicts]
         self._buf, self._eval = self.fn.buffer()
         self._buf.set_arg(0, memoryview(P.flat))
         for j, a in enumerate(self._outs):

@@ -135,6 +135,13 @@ def _fields(s: Sizes) -> list[tuple[str, tuple[int, ...]]]:
         ("axis_f", (n, 3)),  # dome axes a_f in {f}
         ("radius", (n,)),  # dome radii [m]
         ("X_max", (n, 6)),  # flexure range [rad, m]
+        # joint limits (I3): positions and the previous command, limits [rad, rad/s, rad/s²]
+        ("q", (nq,)),
+        ("dq_prev", (nq,)),
+        ("q_lo", (nq,)),
+        ("q_hi", (nq,)),
+        ("v_max", (nq,)),
+        ("a_max", (nq,)),
     ]
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from qproll.qp.params import Params
 from qproll.qp.rows import skew
-from qproll.qp.symbols import Sym, atan2, fabs, if_else, sqrt, to_sx
+from qproll.qp.symbols import Sym, atan2, fabs, fmax, fmin, if_else, sqrt, to_sx
 
 __all__ = ["fill_physics"]
 
@@ -204,6 +204,26 @@ def surface_fields(P: Params, i: int, p: np.ndarray) -> None:
         P.g_surf[i] = math.inf
         P.gradg_w[i] = 0
     P.S_o[i] = R_o @ (S_b * (1.0 / R)) @ R_o.T
+
+
+def joint_bounds(P: Params) -> tuple[np.ndarray, np.ndarray, object]:
+    """(lb, ub, conflicts) on θ̇: the rule of :func:`qproll.qp.limits.box_bounds`, elementwise."""
+    nq = P.sizes.nq
+    lb, ub = np.zeros(nq, dtype=object), np.zeros(nq, dtype=object)
+    conflicts = 0
+    dt = P.dt[0]
+    for j in range(nq):
+        v, a = P.v_max[j], P.a_max[j] * dt
+        lb1 = fmax((P.q_lo[j] - P.q[j]) / dt, -v)
+        ub1 = fmin((P.q_hi[j] - P.q[j]) / dt, v)
+        lb_a, ub_a = fmax(lb1, P.dq_prev[j] - a), fmin(ub1, P.dq_prev[j] + a)
+        bad = to_sx(lb_a) > to_sx(ub_a)
+        conflicts = conflicts + if_else(bad, 1.0, 0.0)
+        lb2, ub2 = if_else(bad, lb1, lb_a), if_else(bad, ub1, ub_a)
+        past = to_sx(lb2) > to_sx(ub2)
+        back = if_else(to_sx(ub2) < 0.0, -v, v)
+        lb[j], ub[j] = if_else(past, back, lb2), if_else(past, back, ub2)
+    return lb, ub, conflicts
 
 
 def fill_physics(P: Params) -> np.ndarray:

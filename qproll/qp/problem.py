@@ -105,10 +105,18 @@ class QPProblem:
         self.joint_position = JointPositionLimit(q_min, q_max, dt)
         self.joint_velocity = JointVelocityLimit(np.broadcast_to(v_max, (nq,)).astype(float))
         self.joint_acceleration = JointAccelerationLimit(np.broadcast_to(a_max, (nq,)).astype(float), dt)
+        self.P.q_lo[:], self.P.q_hi[:] = q_min, q_max
+        self.P.v_max[:] = self.joint_velocity.v_max
+        self.P.a_max[:] = a_max
         self.reference_assembler = NumpyAssembler(self.tasks, self.limits)
         self.assembler: NumpyAssembler | object = self.reference_assembler
         self.x_pred = np.zeros(sizes.nx)
         self.acceleration_ok = True
+
+    def set_joint_limits(self, q_min: np.ndarray, q_max: np.ndarray) -> None:
+        """Change the joint position limits [rad] (both assemblies)."""
+        self.joint_position = JointPositionLimit(q_min, q_max, self.dt)
+        self.P.q_lo[:], self.P.q_hi[:] = q_min, q_max
 
     @property
     def dt(self) -> float:
@@ -127,16 +135,14 @@ class QPProblem:
             if system is None:
                 raise ValueError("the numpy assembly needs the rate system")
             assembly.condensation_map(self.P, system)
+        self.P.q[:] = q
+        self.P.dq_prev[:] = dq_prev
         asm(self.P, self.hard)
-        self.acceleration_ok = box_bounds(
-            self.joint_position,
-            self.joint_velocity,
-            self.joint_acceleration,
-            q,
-            dq_prev,
-            self.hard.lb,
-            self.hard.ub,
-        )
+        if asm.computes_physics:
+            self.acceleration_ok = asm.conflicts[0] == 0.0
+        else:
+            lim = (self.joint_position, self.joint_velocity, self.joint_acceleration)
+            self.acceleration_ok = box_bounds(*lim, q, dq_prev, self.hard.lb, self.hard.ub)
         return self.hard
 
     def assemble_full(self, system: RateSystem) -> QPData:

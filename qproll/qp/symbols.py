@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-__all__ = ["Sym", "atan2", "fabs", "if_else", "sqrt", "to_sx"]
+__all__ = ["Sym", "atan2", "fabs", "fmax", "fmin", "if_else", "sqrt", "to_sx"]
 
 
 def _sx(v):
@@ -96,3 +96,11 @@ def fabs(v):
 
 def if_else(cond, a, b):
     return Sym(ca.if_else(cond, to_sx(a), to_sx(b)))
+
+
+def fmax(a, b):
+    return Sym(ca.fmax(to_sx(a), to_sx(b)))
+
+
+def fmin(a, b):
+    return Sym(ca.fmin(to_sx(a), to_sx(b)))

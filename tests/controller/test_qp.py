@@ -7,7 +7,6 @@ import numpy as np
 
 from qproll import mechanics
 from qproll.qp.data import QPStatus
-from qproll.qp.limits import JointPositionLimit
 from qproll.qp.solvers import make_backend
 from qproll.qp.tasks import W_CENTRING, W_GRIP, W_JOINT, W_WRENCH
 
@@ -152,7 +151,7 @@ def test_joint_at_its_position_limit(tick):
         q_max[j] = q[j] + 0.5 * c.dt * dq0[j]
     else:
         q_min[j] = q[j] + 0.5 * c.dt * dq0[j]
-    c.problem.joint_position = JointPositionLimit(q_min, q_max, c.dt)
+    c.problem.set_joint_limits(q_min, q_max)
     dq = solve(tick.assemble())
     q_next = q + c.dt * dq
     assert np.all(q_next <= q_max + 1e-12) and np.all(q_next >= q_min - 1e-12)
