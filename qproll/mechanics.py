@@ -345,12 +345,13 @@ def object_map(state: GraspState, exact: bool = True, rcond: float = SINGULAR_RC
 
 
 def feedforward(
-    state: GraspState,
+    state: GraspState | None,
     V_o_des: np.ndarray,
     J: np.ndarray | None = None,
     Fdot_ext: np.ndarray | None = None,
     exact: bool = True,
     rcond: float = SINGULAR_RCOND,
+    system: RateSystem | None = None,
 ) -> np.ndarray:
     """The paper's minimum-norm feedforward (mechanics.md §4).
 
@@ -361,8 +362,14 @@ def feedforward(
 
     Args:
         Fdot_ext: Ḟ_ext for a free object, Ḟ_axis with an environment joint (default 0).
+        system: the rate system at the state if already built (e.g. by
+            :class:`qproll.mechanics_fast.RateSystemBuilder`); then ``state`` and ``exact`` are unused.
     """
-    sys_ = assemble(state, exact)
+    if system is None:
+        if state is None:
+            raise InvalidInputError("feedforward needs the grasp state or its rate system")
+        system = assemble(state, exact)
+    sys_ = system
     M, E, _ = _maps_to_zeta(sys_, rcond)
     Vd = require_finite(V_o_des, "desired object twist V_o_des").reshape(6)
     zeta_des = np.linalg.lstsq(sys_.S, Vd, rcond=None)[0] if sys_.k < 6 else Vd

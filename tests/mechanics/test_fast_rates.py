@@ -23,7 +23,7 @@ from qproll.lie import exp_se3, inv_pose
 from qproll.mechanics_fast import RateSystemBuilder
 from qproll.surfaces import Cylinder, Ellipsoid, Fingertip, ImplicitSurface, Plane, Sphere
 
-from .conftest import random_pose, random_rotation, random_spd
+from .conftest import random_grasp, random_pose, random_rotation, random_spd
 
 RTOL = 1e-12
 KINDS = ("free", "hinge", "screw", "prismatic")
@@ -260,3 +260,14 @@ def test_cache_is_keyed_by_source(monkeypatch, tmp_path) -> None:
     assert p2 != p1 and p2 is not None
     ext = ca.external("qproll_test_f", str(p2))
     assert float(ext(np.array([0.3, 0.0]))[0]) == pytest.approx(2.0 * math.cos(0.3), abs=1e-15)
+
+
+def test_feedforward_from_the_builder() -> None:
+    """mechanics.feedforward on the builder's system gives the joint rates of the reference."""
+    state = random_grasp(2, n=3)
+    J = np.random.default_rng(6).normal(size=(18, 9))
+    V_des = np.array([0.1, -0.2, 0.3, 0.01, 0.0, -0.02])
+    _, system = RateSystemBuilder(3, state.env.kind).build(state)
+    ref = mechanics.feedforward(state, V_des, J)
+    fast = mechanics.feedforward(None, V_des, J, system=system)
+    assert np.abs(fast - ref).max() <= 1e-9 * np.abs(ref).max()
