@@ -4,10 +4,11 @@ simulation — cleanly and with 5 % packet loss and 2 ms of jitter in both direc
 
 Shortened to 2 s of the task to stay within the test budget. Tolerance: every run succeeds by the task's
 own criteria, keeps the grasp, runs every tick, and its tracking RMS differs from the sim run's by less
-than 0.03 rad (60 % of the task's own 0.05 rad limit). Unlike the sim run, the hardware run is in real
-time: a controller tick longer than the 2 ms period (the QP controller's median is ~1.9 ms on this
-2-core machine under a load average of 6) falls behind the hand, which moves on. Measured there: sim
-0.0044 rad, hardware 0.020–0.027 rad (both successes); the slack is for that, not for the link.
+than 0.015 rad (30 % of the task's own 0.05 rad limit). Measured on this 2-core machine under a load
+average of 6–8 (other work running), with the hand and the controller under SCHED_FIFO: sim 0.0044 rad,
+hardware 0.0088–0.0105 rad clean and with loss + jitter, min normal force 1.32–1.33 N in both (sim
+1.31 N). Without SCHED_FIFO on such a loaded machine the controller's ticks (median 1.9 ms for a 2 ms
+period) fall behind the real-time hand and the run can fail; on an idle machine that is not needed.
 """
 
 from __future__ import annotations
@@ -83,15 +84,13 @@ def test_cylinder_spin_through_the_emulator_matches_sim(
     try:
         spec = yaml.safe_load(TASK.read_text())
         spec["hand"]["model_file"] = str((TASK.parent / spec["hand"]["model_file"]).resolve())
-        # The loop ends a run at the first hold. On a loaded shared 2-core machine the QP controller's
-        # ticks reach 10–20 ms now and then, so two limits are relaxed from their defaults: the joint-state
-        # stale limit (20 ms → 100 ms) and the late-command repeats before HOLD (5 → 25, i.e. ~50 ms at
-        # 500 Hz). Tactile and vision limits, rate limits and soft limits keep their defaults.
+        # The controller process runs SCHED_FIFO below the hand, as it would on a real rig: other
+        # processes on a shared machine then cannot delay its ticks (bounded: the run is 2 s). Every
+        # other hardware setting is the default.
         spec.setdefault("plant", {})["hardware"] = {
             "hand_port": emu.port,
             "connect_timeout_s": 10.0,
-            "stale_limit_joints_s": 0.1,
-            "max_repeats": 25,
+            "realtime_priority": 5,
         }
         hw_task = tmp_path / "cylinder_spin_hw.yaml"
         hw_task.write_text(yaml.safe_dump(spec))
@@ -99,10 +98,16 @@ def test_cylinder_spin_through_the_emulator_matches_sim(
     finally:
         summary = emu.stop()
     assert hw is not None, log_hw[-2000:]
+    print(
+        f"\ncylinder_spin {faults or 'clean'}: sim tracking RMS {sim['tracking_rms_rad']:.4f} rad, final "
+        f"{sim['final_error_rad']:.4f}; hardware {hw['tracking_rms_rad']:.4f}, final {hw['final_error_rad']:.4f}, "
+        f"min normal force {hw['min_normal_force_n']:.2f} N (sim {sim['min_normal_force_n']:.2f}), "
+        f"tick median {hw['tick_time_us']['median']:.0f} us, deadline misses {hw['deadline_misses']}"
+    )
     assert rc_hw == 0 and hw["success"], f"{hw['end_reason']}: {hw['message']} {hw['failures']}"
     assert hw["plant"] == "hardware" and hw["grasp_maintained"]
     assert hw["ticks"] == sim["ticks"]
-    assert abs(hw["tracking_rms_rad"] - sim["tracking_rms_rad"]) < 0.03
+    assert abs(hw["tracking_rms_rad"] - sim["tracking_rms_rad"]) < 0.015
     assert set(os.listdir(tmp_path / "hw")) == set(os.listdir(sim_dir))  # the same run folder
     if faults:
         assert summary is not None and summary["faults_tx"]["lost"] > 0 and summary["faults_rx"]["lost"] > 0
