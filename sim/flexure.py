@@ -23,6 +23,7 @@ flexure's range.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import os
@@ -243,8 +244,10 @@ def _cache_dir() -> Path:
     return Path(base) / "qproll" / "flexure"
 
 
+@functools.cache
 def _compiled_library(n: int) -> tuple[str, Path]:
-    """Generate C for n fingers, compile it once with gcc -O3 into the user cache, return (name, .so)."""
+    """Generate C for n fingers, compile it once with gcc -O3 into the user cache, return (name, .so).
+    Memoised: the C source (whose hash names the library) is generated once per process."""
     import casadi as ca
 
     fun = _casadi_function(n)
