@@ -213,8 +213,8 @@ class SimPlant:
             raise ValueError(
                 f"command needs q_des and dq_des of shape ({nj},), got {q_des.shape}, {dq_des.shape}"
             )
-        # one finiteness check for both (a NaN or inf anywhere makes the sum non-finite)
-        if command.mode is CommandMode.HOLD or not math.isfinite(q_des.sum() + dq_des.sum()):
+        # One check for both: a NaN or inf anywhere (or an absurd |x| > 1e150) makes this non-finite.
+        if command.mode is CommandMode.HOLD or not math.isfinite(q_des.dot(q_des) + dq_des.dot(dq_des)):
             if command.mode is not CommandMode.HOLD:
                 notes.append("non-finite command replaced by HOLD")
             if self._hold_q is None:
@@ -224,15 +224,14 @@ class SimPlant:
             self._hold_q = None
             q_app = np.minimum(np.maximum(q_des, self._q_lo), self._q_hi)
             dq_app = np.minimum(np.maximum(dq_des, -self._dq_max), self._dq_max)
-            clamped = q_app != q_des
-            if clamped.any():
-                for k in np.flatnonzero(clamped):
+            # bytewise comparison: ~0.1 µs, where numpy's elementwise test costs a few µs
+            if q_app.tobytes() != q_des.tobytes():
+                for k in np.flatnonzero(q_app != q_des):
                     notes.append(
                         f"{self.index.joint_names[k]}: q_des {q_des[k]:.4f} clamped to {q_app[k]:.4f}"
                     )
-            clamped = dq_app != dq_des
-            if clamped.any():
-                for k in np.flatnonzero(clamped):
+            if dq_app.tobytes() != dq_des.tobytes():
+                for k in np.flatnonzero(dq_app != dq_des):
                     notes.append(
                         f"{self.index.joint_names[k]}: dq_des {dq_des[k]:.4f} clamped to {dq_app[k]:.4f}"
                     )
