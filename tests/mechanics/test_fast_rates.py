@@ -271,3 +271,13 @@ def test_feedforward_from_the_builder() -> None:
     ref = mechanics.feedforward(state, V_des, J)
     fast = mechanics.feedforward(None, V_des, J, system=system)
     assert np.abs(fast - ref).max() <= 1e-9 * np.abs(ref).max()
+
+
+def test_outside_the_bundle_fixed_object_five_fingers() -> None:
+    """A size outside the shared library (5 fingers) on a "fixed" joint (k = 0, S empty, N = I₆)."""
+    builder = RateSystemBuilder(5, "fixed")
+    assert builder.backend == "compiled", builder.note
+    rng = np.random.default_rng(9)
+    state = random_state(rng, 5, "free", Ellipsoid(np.array([0.05, 0.04, 0.03])), list(ANGLES[1:6]))
+    state.env = EnvironmentJoint("fixed")
+    assert_same_rates(*builder.build(state), state)
