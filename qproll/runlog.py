@@ -235,6 +235,14 @@ def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
 
 
+def _jitter_us(t_start: np.ndarray, dt: float) -> dict[str, float] | None:
+    """|period − dt| of the wall-clock tick starts [µs]: median, p99, max (a paced plant only)."""
+    if t_start.shape[0] < 2:
+        return None
+    j = 1e6 * np.abs(np.diff(t_start) - dt)
+    return {"median": float(np.median(j)), "p99": float(np.percentile(j, 99)), "max": float(j.max())}
+
+
 def summarize(log: Mapping[str, np.ndarray], meta: RunMeta, success_config: Any) -> dict[str, Any]:
     """The run summary (``summary.json``) from the log's arrays.
 
@@ -246,6 +254,7 @@ def summarize(log: Mapping[str, np.ndarray], meta: RunMeta, success_config: Any)
       slip ≤ the criterion (a slip the plant cannot measure does not count against it), and the run did
       not end because the grasp was lost.
     * timing: ``tick_time_us`` median/p99/max; ``deadline_misses`` ticks with tick_time_s > 1/rate;
+      ``period_jitter_us`` (hardware only: the simulated loop is not paced) |Δt_start − 1/rate|;
       ``real_time_factor`` = simulated (plant) time / wall time.
     * ``success`` and ``failures`` from :func:`qproll.success.evaluate`.
     """
@@ -306,6 +315,9 @@ def summarize(log: Mapping[str, np.ndarray], meta: RunMeta, success_config: Any)
             "max": float(tick_us.max()) if n else None,
         },
         "deadline_misses": int(np.count_nonzero(log["deadline_miss"])),
+        "period_jitter_us": _jitter_us(log["tick_start_wall_s"], 1.0 / meta.rate_hz)
+        if meta.plant == "hardware"
+        else None,
         "wall_time_s": _finite_or_none(meta.wall_time_s),
         "real_time_factor": _finite_or_none(duration / meta.wall_time_s) if meta.wall_time_s > 0 else None,
     }

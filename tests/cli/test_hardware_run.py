@@ -42,6 +42,9 @@ def test_run_against_the_emulated_hand(tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text())
     assert reset is not None and active is not None  # the driver reset the hand, then it tracked
     assert s["plant"] == "hardware"
+    # Paced by the wall clock: the period jitter is measured (median below one period).
+    if s["ticks"] > 2:
+        assert 0.0 <= s["period_jitter_us"]["median"] < 1e6 / 500.0
     # A loaded machine may make the driver's supervisor stop the run on stale readings: that must be a
     # recorded safe stop with its reason, never a crash.
     assert s["end_reason"] in ("completed", "safe_stop"), s["message"]

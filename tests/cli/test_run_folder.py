@@ -118,6 +118,7 @@ def test_summary_is_recomputed_from_the_log(fake_run):
     assert summary["tick_time_us"]["max"] == pytest.approx(t_us.max())
     assert summary["deadline_misses"] == int(np.sum(log["tick_time_s"] > 1.0 / task.loop.rate_hz))
     assert summary["duration_s"] == pytest.approx(summary["ticks"] / task.loop.rate_hz)
+    assert summary["period_jitter_us"] is None  # a simulated loop is not paced
     assert summary["grasp_maintained"] and summary["end_reason"] == "completed"
     assert summary["success"], summary["failures"]
 
