@@ -45,6 +45,7 @@ class SetSpec:
     ticks: int
     overrides: dict[str, Any] = field(default_factory=dict)
     why: str = ""
+    form: str = "condensed"  # "full": the full formulation (:func:`record_full_form`)
 
 
 SETS: tuple[SetSpec, ...] = (
@@ -61,6 +62,14 @@ SETS: tuple[SetSpec, ...] = (
     SetSpec("screw", "screw.yaml", 2.0, 120, why="screw joint, axial push goal"),
     SetSpec("sphere_reorient", "sphere_reorient.yaml", 3.0, 120, why="free sphere, 3-D reorientation"),
     SetSpec("free_cylinder_4f", "free_cylinder_4f.yaml", 3.0, 80, why="4-finger grasp of a free cylinder"),
+    SetSpec(
+        "cylinder_spin_full",
+        "cylinder_spin.yaml",
+        1.0,
+        60,
+        why="the default task in the full formulation (rate equations as equality rows)",
+        form="full",
+    ),
 )
 
 
@@ -117,6 +126,10 @@ def record_set(spec: SetSpec, out_dir: Path, keep: Path | None = None, settle_ti
     """Run the task of ``spec`` with the recording hook, cut the window, write ``out_dir/<name>.npz``."""
     from qproll import cli
 
+    if spec.form == "full":
+        full, rc = record_full_form(spec), 0
+        start = pick_window(_interest(full), spec.ticks, settle_ticks)
+        return _save_window(spec, full, start, rc, out_dir)
     with tempfile.TemporaryDirectory() as tmp:
         tmpd = Path(tmp)
         task = PROBLEMS / spec.task
@@ -141,6 +154,10 @@ def record_set(spec: SetSpec, out_dir: Path, keep: Path | None = None, settle_ti
             raise RuntimeError(f"{spec.name}: the run (exit code {rc}) recorded no QPs")
         full = load_set(rec, name=spec.name)
     start = pick_window(_interest(full), spec.ticks, settle_ticks)
+    return _save_window(spec, full, start, rc, out_dir)
+
+
+def _save_window(spec: SetSpec, full: QPSet, start: int, rc: int, out_dir: Path) -> Path:
     qps = full.subset(slice(start, start + spec.ticks), name=spec.name)
     qps.meta.update(
         {
@@ -151,10 +168,71 @@ def record_set(spec: SetSpec, out_dir: Path, keep: Path | None = None, settle_ti
             "recorded_ticks": len(full),
             "run_exit_code": rc,
             "description": spec.why,
+            "form": spec.form,
             "regenerate": f"python -m qproll.bench_solvers.record --only {spec.name}",
         }
     )
     return save_set(qps, out_dir / f"{spec.name}.npz", dtype=np.float32)
+
+
+def record_full_form(spec: SetSpec, warmup: int = 25) -> QPSet:
+    """The *full* formulation (θ̇, V_f, ζ, Ḟ, λ̇ with the rate equations E1–E6 as equality rows) of the
+    task's ticks: the QP controller run closed loop with ``formulation="full"``, recording what its full-form
+    backend is handed. The controller itself records only the condensed QP; this form is the one it
+    falls back to near singular grasps, and the size the stack notes' solver table was measured on."""
+    from qproll.bench_solvers.qpset import QPSetRecorder, names_from_blocks
+    from qproll.config import load_task
+    from qproll.controller import QPController
+    from qproll.kinematics import HandKinematics
+    from sim.plant import SimPlant
+
+    with tempfile.TemporaryDirectory() as tmp:
+        task_path = PROBLEMS / spec.task
+        if spec.overrides:
+            task_path = _variant_yaml(task_path, spec.overrides, Path(tmp) / "task.yaml")
+        task = load_task(task_path)
+    plant = SimPlant(task, seed=task.plant.seed)
+    try:
+        obs = plant.reset(seed=task.plant.seed)
+        ctl = QPController(
+            task, HandKinematics.from_task(task, joint_names=list(plant.joint_names)), formulation="full"
+        )
+        ctl.reset(obs)
+        full = ctl.problem.full_qp
+        rec = QPSetRecorder(
+            Path(tmp) / "unused.npz",
+            names_from_blocks(full.layout.variables),
+            eq_names=names_from_blocks(full.layout.eq_rows),
+            ineq_names=tuple(ctl.problem.row_names),
+        )
+        last_x: list[np.ndarray | None] = [None]
+        t_now = [0.0]
+
+        def recording(solve):
+            def wrapped(qp):
+                res = solve(qp)
+                if qp is full:
+                    rec.append(qp, last_x[0], t_now[0], infeasible=res.status.value == "infeasible")
+                    last_x[0] = res.x.copy() if res.status.value == "optimal" else None
+                return res
+
+            return wrapped
+
+        dt = 1.0 / task.loop.rate_hz
+        n_ticks = round(spec.duration_s / dt)
+        for k in range(n_ticks):
+            t_now[0] = obs.t
+            plant.write(ctl.step(obs))
+            if k == 0:
+                backend = getattr(ctl, "_full_backend", None)
+                if backend is None:
+                    raise RuntimeError("the controller has no full-form backend to record")
+                backend.solve = recording(backend.solve)
+            plant.step(dt)
+            obs = plant.read()
+    finally:
+        plant.close()
+    return rec.to_set(spec.name)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

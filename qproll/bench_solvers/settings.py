@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["LEVELS", "Level", "casadi_options", "solver_settings"]
+__all__ = ["LEVELS", "MAX_ITER_PROXQP", "Level", "casadi_options", "solver_settings"]
 
 
 @dataclass(frozen=True)
@@ -22,6 +22,10 @@ class Level:
     name: str
     eps: float
 
+
+# proxsuite's default (10 000) lets an infeasible tick run for ~0.5 s; 1000 iterations is already ~20×
+# what a feasible tick needs here. Every other solver keeps its default iteration limit.
+MAX_ITER_PROXQP = 1000
 
 LEVELS: dict[str, Level] = {
     lv.name: lv for lv in (Level("low", 1e-3), Level("mid", 1e-6), Level("high", 1e-9))
@@ -34,6 +38,7 @@ def solver_settings(solver: str, eps: float) -> dict[str, Any]:
         return {"primal_tol": eps}  # dual_tol stays at its default 1e-12 (sign test of multipliers)
     if solver == "proxqp":
         return {
+            "max_iter": MAX_ITER_PROXQP,
             "eps_abs": eps,
             "eps_rel": 0.0,
             "check_duality_gap": True,
@@ -73,11 +78,12 @@ def casadi_options(plugin: str, eps: float) -> dict[str, Any]:
     if plugin == "osqp":
         return base | {"osqp": {"eps_abs": eps, "eps_rel": 0.0, "polish": True, "verbose": False}}
     if plugin == "proxqp":
-        return base | {"proxqp": {"eps_abs": eps, "eps_rel": 0.0}}
+        return base | {"proxqp": {"eps_abs": eps, "eps_rel": 0.0, "max_iter": MAX_ITER_PROXQP}}
     if plugin == "daqp":
         return base | {"daqp": {"primal_tol": eps}}
     if plugin == "qrqp":
         return base | {
+            "max_iter": 200,
             "constr_viol_tol": eps,
             "dual_inf_tol": eps,
             "print_iter": False,
