@@ -144,7 +144,8 @@ class SimPlant:
         self._nu_f[:, 2] = 1.0
         self._in_contact = np.zeros(n, dtype=bool)
         self._T_wo = np.eye(4)
-        self._slip = np.zeros(n)
+        # slip per finger [m], a plain list: the per-step update is scalar Python arithmetic
+        self._slip = [0.0] * n
         self._body_root = self.model.body_rootid.copy()
         # finger of a (geom1, geom2) contact pair when it is a dome–object pair, −1 otherwise
         ng = self.model.ngeom
@@ -152,6 +153,11 @@ class SimPlant:
         for i, gd in enumerate(idx.dome_geom):
             self._pair_finger[gd, idx.object_geoms] = i
             self._pair_finger[idx.object_geoms, gd] = i
+        # the same as a dict of (geom1, geom2) → finger, for the per-step slip loop
+        self._pair_dict = {
+            (int(a), int(b)): int(self._pair_finger[a, b])
+            for a, b in zip(*np.nonzero(self._pair_finger >= 0), strict=True)
+        }
         self._preload = np.zeros(6)
         if idx.preload_n > 0.0:
             self._preload[:3] = -idx.preload_n * np.asarray(idx.env_axis)
@@ -186,7 +192,7 @@ class SimPlant:
         self._dq_des[:] = 0.0
         self._hold_q = None
         self._apply_ctrl()
-        self._slip[:] = 0.0
+        self._slip = [0.0] * idx.n_fingers
         self.sensors = SensorSuite.from_task(self.task, np.random.default_rng(self._seed))
         self.flexure()
         self._sample_sensors()
@@ -323,13 +329,14 @@ class SimPlant:
         if ncon == 0:
             return
         con = d.contact
-        pf, slip, dt = self._pair_finger, self._slip, self._dt
+        pf, slip, dt = self._pair_dict, self._slip, self._dt
         v = d.efc_vel
-        # A plain loop: a step has a handful of contacts, and numpy's per-call cost would dominate.
+        # A plain loop on Python scalars: a step has a handful of contacts, and numpy's per-call cost would
+        # dominate.
         for (g1, g2), a in zip(con.geom.tolist(), con.efc_address.tolist(), strict=True):
-            i = pf[g1, g2]
-            if i >= 0 and a >= 0:
-                v1, v2 = v[a + 1], v[a + 2]
+            i = pf.get((g1, g2))
+            if i is not None and a >= 0:
+                v1, v2 = float(v[a + 1]), float(v[a + 2])
                 slip[i] += math.sqrt(v1 * v1 + v2 * v2) * dt
 
     # ------------------------------------------------------------------------------------------------
@@ -413,7 +420,7 @@ class SimPlant:
             F_con_w=F_con_w,
             F_con_a=F_con_a,
             penetration_m=pen,
-            slip_m=self._slip.copy(),
+            slip_m=np.array(self._slip),
         )
 
     def _env_q(self, d: mujoco.MjData) -> np.ndarray:
