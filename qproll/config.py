@@ -534,12 +534,14 @@ class PlantConfig(Strict):
 
 
 class LoopConfig(Strict):
-    """The control loop: its rate, the run's length (default: the motion's duration) and how long a finger
-    may be out of contact before the run stops with "grasp lost"."""
+    """The control loop: its rate, the run's length (default: the motion's duration), how long a finger
+    may be out of contact before the run stops with "grasp lost", and how long the plant may keep asking
+    to hold (a safety supervisor) before the run stops with "safe stop"."""
 
     rate_hz: PositiveFloat = 500.0
     duration_s: PositiveFloat | None = None
     grasp_loss_timeout_s: PositiveFloat = 0.05
+    hold_timeout_s: PositiveFloat = 0.2
 
 
 class SuccessConfig(Strict):

@@ -10,7 +10,8 @@ The run ends, with a reason (:class:`EndReason`), when
 
 * the duration is reached (``completed``);
 * a finger has been out of contact for longer than ``loop.grasp_loss_timeout_s`` (``grasp_lost``);
-* the plant asks the controller to hold (``Observation.hold_reason``, a safety supervisor) (``safe_stop``);
+* the plant has asked the controller to hold (``Observation.hold_reason``, set by a safety supervisor)
+  at every tick for ``loop.hold_timeout_s`` (``safe_stop``): a stop is latched, a brief hold is ridden out;
 * the user presses Ctrl-C (``interrupted``): the tick in progress finishes, the loop returns cleanly;
 * the controller or the plant raises (``error``): the exception is kept in the result.
 
@@ -147,7 +148,6 @@ class _Recorder:
         info: Any,
         T_des: np.ndarray,
         V_des: np.ndarray,
-        t0: float,
     ) -> None:
         self.t[k] = obs.t
         self.T_des[k], self.V_des[k] = T_des, V_des
@@ -243,7 +243,9 @@ def run_loop(
     The plant must have been reset (initial grasp settled) and the controller reset with its observation.
     """
     dt = 1.0 / task.loop.rate_hz
-    timeout_ticks = max(1, math.ceil(task.loop.grasp_loss_timeout_s / dt))
+    timeout_ticks = max(1, math.ceil(task.loop.grasp_loss_timeout_s / dt - 1e-9))
+    hold_ticks = max(1, math.ceil(task.loop.hold_timeout_s / dt - 1e-9))
+    held = 0
     rec = _Recorder(log, task, plant)
     in_contact = log.arrays["in_contact"]
     tick_time, wall, miss = rec.tick, rec.wall, rec.miss
@@ -266,15 +268,17 @@ def run_loop(
                 applied = plant.write(cmd)
                 we = clock()
                 T_des, V_des = reference(obs.t - t_plant0)
-                rec.record(
-                    k, obs, cmd, applied, getattr(controller, "last_info", None), T_des, V_des, t_plant0
-                )
+                rec.record(k, obs, cmd, applied, getattr(controller, "last_info", None), T_des, V_des)
                 tick_time[k] = we - ws
                 wall[k] = ws - w0
                 miss[k] = we - ws > dt
                 log.n = k = k + 1
-                if obs.hold_reason is not None:
-                    reason, message = EndReason.SAFE_STOP, f"the plant asked to hold: {obs.hold_reason}"
+                held = held + 1 if obs.hold_reason is not None else 0
+                if held >= hold_ticks:
+                    reason = EndReason.SAFE_STOP
+                    message = (
+                        f"the plant has asked to hold for {task.loop.hold_timeout_s} s: {obs.hold_reason}"
+                    )
                     break
                 np.add(out_of_contact, 1, out=out_of_contact, where=~in_contact[k - 1])
                 out_of_contact[in_contact[k - 1]] = 0

@@ -48,6 +48,7 @@ class FakePlant:
         seed: int = 0,
         lose_contact_at_s: float | None = None,
         hold_at_s: float | None = None,
+        hold_until_s: float = float("inf"),
         interrupt_at_s: float | None = None,
         slip_rate_m_s: float = 0.0,
     ):
@@ -60,6 +61,7 @@ class FakePlant:
         self.azimuth = np.array([c.azimuth_rad for c in task.initial_grasp.contacts])
         self.lose_contact_at_s = lose_contact_at_s
         self.hold_at_s = hold_at_s
+        self.hold_until_s = hold_until_s
         self.interrupt_at_s = interrupt_at_s
         self.slip_rate_m_s = slip_rate_m_s
         self.rng = np.random.default_rng(seed)
@@ -143,7 +145,7 @@ class FakePlant:
         ]
         hold = (
             "fake supervisor: stale sensor"
-            if self.hold_at_s is not None and self.t >= self.hold_at_s
+            if self.hold_at_s is not None and self.hold_at_s <= self.t < self.hold_until_s
             else None
         )
         return Observation(

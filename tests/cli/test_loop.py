@@ -35,13 +35,21 @@ def test_grasp_lost_stops_the_run_after_the_timeout(fake_task, run_fake):
     assert on_disk["end_reason"] == "grasp_lost"
 
 
-def test_safe_stop_from_the_plant_ends_the_run(fake_task, run_fake):
+def test_safe_stop_when_the_plant_keeps_asking_to_hold(fake_task, run_fake):
     summary, out, _ = run_fake(fake_task, plant_kw={"hold_at_s": 0.25})
     _folder_complete(out)
     assert summary["end_reason"] == "safe_stop"
     assert "stale sensor" in summary["message"]
-    assert summary["duration_s"] == pytest.approx(0.25, abs=2.0 / fake_task.loop.rate_hz)
+    dt = 1.0 / fake_task.loop.rate_hz
+    assert summary["duration_s"] == pytest.approx(0.25 + fake_task.loop.hold_timeout_s, abs=1.5 * dt)
     assert not summary["success"]
+
+
+def test_a_brief_hold_is_ridden_out(fake_task, run_fake):
+    brief = 0.5 * fake_task.loop.hold_timeout_s
+    summary, _, _ = run_fake(fake_task, plant_kw={"hold_at_s": 0.25, "hold_until_s": 0.25 + brief})
+    assert summary["end_reason"] == "completed"
+    assert summary["ticks"] == round(fake_task.run_duration_s() * fake_task.loop.rate_hz)
 
 
 def test_controller_error_is_recorded_with_the_ticks_before_it(fake_task, run_fake):
