@@ -405,7 +405,8 @@ class RateSystemBuilder:
 
     Made once per task. :meth:`build` takes a :class:`~qproll.grasp.GraspState`; :meth:`build_arrays`
     takes only what changes per tick (stacked arrays) after :meth:`set_constants`, and skips building the
-    state. The object's shape operator is evaluated inside the compiled function for an exact
+    state. One builder owns one set of buffers: use it from one thread. The object's shape operator is
+    evaluated inside the compiled function for an exact
     :class:`~qproll.surfaces.Plane`, :class:`~qproll.surfaces.Sphere`, :class:`~qproll.surfaces.Cylinder`
     or :class:`~qproll.surfaces.Ellipsoid`, and by the surface (numpy) for any other.
 
