@@ -13,7 +13,7 @@ from pathlib import Path
 
 from qproll.bench_solvers.backends import MODES, available
 from qproll.bench_solvers.qpset import QPSet, load_set
-from qproll.bench_solvers.report import write_csv, write_report
+from qproll.bench_solvers.report import read_csv, write_csv, write_report
 from qproll.bench_solvers.runner import run_benchmark
 from qproll.bench_solvers.settings import LEVELS, Level
 from qproll.bench_solvers.stats import summarise
@@ -88,6 +88,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--profile", metavar="TASK.yaml", help="also time one controller tick by phase on this task"
     )
+    p.add_argument(
+        "--from-results", metavar="CSV", help="write the report from an earlier results.csv (no solving)"
+    )
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -131,22 +134,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not args.quiet:
             print(msg, flush=True)
 
-    rows = run_benchmark(sets, labels, modes, levels, repeats=args.repeats, log=log)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    write_csv(rows, out / "results.csv")
+    if args.from_results:
+        rows = read_csv(Path(args.from_results))
+        names = {r.set for r in rows}
+        sets = [s for s in sets if s.name in names]
+        labels = list(dict.fromkeys(r.solver if r.api == "direct" else f"{r.api}:{r.solver}" for r in rows))
+        levels = list({r.setting: Level(r.setting, r.eps) for r in rows}.values())
+    else:
+        rows = run_benchmark(sets, labels, modes, levels, repeats=args.repeats, log=log)
+        write_csv(rows, out / "results.csv")
     summaries = summarise(rows)
     pooled = summarise(rows, key_set=False)
     headline_set = args.headline or next(
         (s.name for s in sets if s.name.startswith(DEFAULT_TASK)), sets[0].name
     )
-    extra = []
+    extra, baseline = [], None
     if args.profile:
         from qproll.bench_solvers.profile import profile_markdown
 
-        extra.append(profile_markdown(args.profile))
+        section, baseline = profile_markdown(args.profile)
+        extra.append(section)
     path = write_report(
-        out, rows, summaries, pooled, sets, labels, levels, args.repeats, headline_set, notes, extra
+        out, rows, summaries, pooled, sets, labels, levels, args.repeats, headline_set, notes, extra, baseline
     )
     if not args.quiet:
         print(f"wrote {out / 'results.csv'} and {path}")

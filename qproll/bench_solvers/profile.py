@@ -268,8 +268,9 @@ def profile_tick(
     )
 
 
-def profile_markdown(task_path: str | Path, ticks: int = 600) -> str:
-    """The report section: the QP controller's tick by phase, and the Ω-inversion baseline's."""
+def profile_markdown(task_path: str | Path, ticks: int = 600) -> tuple[str, dict[str, float]]:
+    """The report section (the QP controller's tick by phase, and the Ω-inversion baseline's) and its
+    headline figures [µs]: medians of the controller step and of the solve of each."""
     qp = profile_tick(task_path, ticks=ticks)
     base = profile_tick(task_path, ticks=ticks, kind="feedforward")
     lines = [
@@ -283,4 +284,14 @@ def profile_markdown(task_path: str | Path, ticks: int = 600) -> str:
         "",
         *base.table(),
     ]
-    return "\n".join(lines)
+    med = lambda v: float(np.median(v)) if v is not None and v.size else float("nan")  # noqa: E731
+    figures = {
+        "qp_step_us": med(qp.step_us),
+        "qp_step_p99_us": float(np.percentile(qp.step_us, 99)),
+        "qp_solver_us": med(qp.phases_us.get("solve")) + med(qp.phases_us.get("solver update", np.zeros(1))),
+        "baseline_step_us": med(base.step_us),
+        "baseline_step_p99_us": float(np.percentile(base.step_us, 99)),
+        "baseline_inversion_us": med(base.phases_us.get("solve")),
+        "solver": qp.solver,
+    }
+    return "\n".join(lines), figures

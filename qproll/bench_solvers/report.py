@@ -20,7 +20,7 @@ from qproll.bench_solvers.runner import COLUMNS, TickResult
 from qproll.bench_solvers.settings import Level, casadi_options, solver_settings
 from qproll.bench_solvers.stats import SHIFT_US, TIME_LIMIT_US, Summary
 
-__all__ = ["SUCCESS_FOR_HEADLINE", "environment", "headline", "write_csv", "write_report"]
+__all__ = ["SUCCESS_FOR_HEADLINE", "environment", "headline", "read_csv", "write_csv", "write_report"]
 
 SUCCESS_FOR_HEADLINE = 0.99  # a path must succeed on this share of ticks to be called "fastest"
 _PACKAGES = (
@@ -44,6 +44,19 @@ def write_csv(rows: Sequence[TickResult], path: Path) -> None:
         w.writerow(COLUMNS)
         for r in rows:
             w.writerow([_cell(getattr(r, c)) for c in COLUMNS])
+
+
+def read_csv(path: Path) -> list[TickResult]:
+    """The rows of a results.csv written by :func:`write_csv`."""
+    types = {name: str(f.type) for name, f in TickResult.__dataclass_fields__.items()}
+    conv: dict[str, Any] = {
+        "int": int,
+        "float": lambda v: float(v) if v != "" else np.nan,
+        "bool": lambda v: v == "True",
+        "str": str,
+    }
+    with path.open() as f:
+        return [TickResult(**{k: conv[types[k]](v) for k, v in row.items()}) for row in csv.DictReader(f)]
 
 
 def _cell(v: Any) -> Any:
@@ -223,6 +236,7 @@ def write_report(
     headline_set: str,
     notes: Sequence[str] = (),
     extra_sections: Sequence[str] = (),
+    baseline: dict[str, Any] | None = None,
 ) -> Path:
     """report.md and runtime_vs_accuracy.png in ``out_dir``; returns the report's path."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -272,6 +286,16 @@ def write_report(
             if o
             else f"| {h['setting']} (ε={h['eps']:g}) | {b.label} {b.mode} | {b.median_us:.1f} / {b.p99_us:.1f} | {b.sgm_us:.1f} | – | – | – | {_fmt_err(b.joint_rate_err_max)} |"
         )
+    if baseline:
+        lines += [
+            "",
+            f'Per control tick in closed loop ({headline_set.split("_")[0]} task, section "Tick profile"): the QP '
+            f"controller's step takes {baseline['qp_step_us']:.0f} µs median ({baseline['qp_step_p99_us']:.0f} µs p99), "
+            f"of which {baseline['qp_solver_us']:.0f} µs are the solver ({baseline['solver']}: update + solve); the "
+            f"Ω-inversion baseline's step takes {baseline['baseline_step_us']:.0f} µs median "
+            f"({baseline['baseline_step_p99_us']:.0f} µs p99), of which {baseline['baseline_inversion_us']:.0f} µs "
+            "are the inversion.",
+        ]
     lines += ["", "![runtime vs accuracy](runtime_vs_accuracy.png)", ""]
     for section in extra_sections:
         lines += [section, ""]

@@ -105,3 +105,27 @@ def test_command_writes_documented_outputs(tmp_path):
     ):
         assert heading in report
     assert (out / "runtime_vs_accuracy.png").stat().st_size > 10_000
+
+
+def test_report_from_saved_results_matches(tmp_path):
+    args = [
+        "--synthetic",
+        "--ticks",
+        "8",
+        "--solvers",
+        "daqp",
+        "--modes",
+        "warm",
+        "--settings",
+        "mid",
+        "--repeats",
+        "1",
+    ]
+    assert main([*args, "--out", str(tmp_path / "a"), "--quiet"]) == 0
+    csv_path = tmp_path / "a" / "results.csv"
+    assert main([*args, "--out", str(tmp_path / "b"), "--from-results", str(csv_path), "--quiet"]) == 0
+
+    def body(p):  # the tables, without the header's date
+        return [line for line in (p / "report.md").read_text().splitlines() if not line.startswith("| date")]
+
+    assert body(tmp_path / "a") == body(tmp_path / "b")
