@@ -126,9 +126,15 @@ def _apply_overrides(task: TaskConfig, args: argparse.Namespace) -> TaskConfig:
             task.controller.kind = args.controller
         if args.solver is not None:
             task.controller.solver.name = args.solver
+            from qproll.config import solver_installed
+
+            if not solver_installed(args.solver):
+                raise CliError(f"--solver {args.solver}: this QP solver is not installed")
     except ValidationError as e:
         err = e.errors()[0]
-        raise CliError(f"invalid command-line override: {err['msg']} (got {err.get('input')!r})") from None
+        raise CliError(
+            f"invalid command-line override: {err['msg'].removeprefix('Value error, ')} (got {err.get('input')!r})"
+        ) from None
     return task
 
 

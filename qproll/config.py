@@ -449,7 +449,8 @@ KNOWN_SOLVERS = (
 
 
 class SolverConfig(Strict):
-    """QP solver by name (one of :data:`KNOWN_SOLVERS`) and its tolerance."""
+    """QP solver by name (one of :data:`KNOWN_SOLVERS`, or ``qpsolvers:<name>`` to go through qpsolvers)
+    and its tolerance."""
 
     name: str = "daqp"
     tolerance: PositiveFloat = 1e-7
@@ -458,8 +459,11 @@ class SolverConfig(Strict):
     @field_validator("name")
     @classmethod
     def _known(cls, v: str) -> str:
-        if v not in KNOWN_SOLVERS:
-            raise ValueError(f"unknown QP solver {v!r}; expected one of {', '.join(KNOWN_SOLVERS)}")
+        if v.removeprefix("qpsolvers:") not in KNOWN_SOLVERS:
+            raise ValueError(
+                f"unknown QP solver {v!r}; expected one of {', '.join(KNOWN_SOLVERS)} "
+                "(or qpsolvers:<name> for qpsolvers' interface to it)"
+            )
         return v
 
 
@@ -798,6 +802,10 @@ def solver_installed(name: str) -> bool:
     """Whether the QP solver ``name`` can be imported (without importing it)."""
     import importlib.util
 
+    if name.startswith("qpsolvers:"):
+        import qpsolvers
+
+        return name.removeprefix("qpsolvers:") in qpsolvers.available_solvers
     module = _SOLVER_MODULES.get(name)
     if module is not None:
         return importlib.util.find_spec(module) is not None
