@@ -7,7 +7,7 @@
 * ``contacts.png``: contact location on each dome (angle from the dome axis vs time, and the path on the
   dome seen from above) against the sensing-cap bound;
 * ``timing.png``: histograms of QP solve time and tick time against the control period;
-* ``joints.png``: measured, commanded and applied joint positions.
+* ``joints.png``: measured joint positions and the servo error (applied target − measured).
 """
 
 from __future__ import annotations
@@ -220,20 +220,22 @@ def plot_timing(log: dict, path: Path) -> None:
 def plot_joints(log: dict, path: Path) -> None:
     t = log["t_s"] - log["t_s"][0]
     names = [str(s) for s in log["joint_names"]]
-    fig, ax = plt.subplots(1, 1, figsize=(9, 5))
+    fig, ax = plt.subplots(2, 1, figsize=(10, 7.5), sharex=True)
     for j, name in enumerate(names):
         c = f"C{j % 10}"
-        ax.plot(t, log["q"][:, j], color=c, label=name)
-        ax.plot(t, log["q_des"][:, j], "--", color=c, lw=0.8)
-        ax.plot(t, log["q_applied"][:, j], ":", color=c, lw=0.8)
-    ax.plot([], [], "k-", label="measured")
-    ax.plot([], [], "k--", label="commanded")
-    ax.plot([], [], "k:", label="applied")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("joint position [rad]")
-    ax.set_title("joints")
-    ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7)
-    ax.grid(alpha=0.3)
+        ls = ("-", "--", ":", "-.")[(j // 10) % 4]
+        ax[0].plot(t, log["q"][:, j], color=c, ls=ls, label=name)
+        ax[1].plot(t, 1e3 * (log["q_applied"][:, j] - log["q"][:, j]), color=c, ls=ls, lw=0.9)
+    ax[0].set_ylabel("measured joint position [rad]")
+    ax[0].set_title("joints")
+    ax[0].legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7)
+    ax[1].set_ylabel("applied target − measured [mrad]")
+    ax[1].set_title(
+        "servo error (the applied target differs from the commanded one only where the plant clamped it)"
+    )
+    ax[1].set_xlabel("time [s]")
+    for a in ax:
+        a.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
