@@ -7,13 +7,14 @@ forwards its ``bench solvers`` arguments to it.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from qproll.bench_solvers.backends import MODES, available
 from qproll.bench_solvers.qpset import QPSet, load_set
-from qproll.bench_solvers.report import read_csv, write_csv, write_report
+from qproll.bench_solvers.report import environment, read_csv, write_csv, write_report
 from qproll.bench_solvers.runner import run_benchmark
 from qproll.bench_solvers.settings import LEVELS, Level
 from qproll.bench_solvers.stats import summarise
@@ -136,15 +137,20 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    env = None
     if args.from_results:
         rows = read_csv(Path(args.from_results))
+        env_path = Path(args.from_results).with_name("environment.json")
+        env = json.loads(env_path.read_text()) if env_path.exists() else None
         names = {r.set for r in rows}
         sets = [s for s in sets if s.name in names]
         labels = list(dict.fromkeys(r.solver if r.api == "direct" else f"{r.api}:{r.solver}" for r in rows))
         levels = list({r.setting: Level(r.setting, r.eps) for r in rows}.values())
     else:
+        env = environment()  # at the start: the load average the timings saw
         rows = run_benchmark(sets, labels, modes, levels, repeats=args.repeats, log=log)
         write_csv(rows, out / "results.csv")
+        (out / "environment.json").write_text(json.dumps(env, indent=1))
     summaries = summarise(rows)
     pooled = summarise(rows, key_set=False)
     headline_set = args.headline or next(
@@ -157,7 +163,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         section, baseline = profile_markdown(args.profile)
         extra.append(section)
     path = write_report(
-        out, rows, summaries, pooled, sets, labels, levels, args.repeats, headline_set, notes, extra, baseline
+        out,
+        rows,
+        summaries,
+        pooled,
+        sets,
+        labels,
+        levels,
+        args.repeats,
+        headline_set,
+        notes,
+        extra,
+        baseline,
+        env,
     )
     if not args.quiet:
         print(f"wrote {out / 'results.csv'} and {path}")

@@ -98,6 +98,7 @@ def environment() -> dict[str, str]:
         "OS": f"{platform.system()} {platform.release()}",
         "Python": platform.python_version(),
         "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "(unset)"),
+        "load average (1/5/15 min)": "/".join(f"{v:.1f}" for v in os.getloadavg()),
         "qproll revision": _revision(),
     }
     for p in _PACKAGES:
@@ -237,10 +238,12 @@ def write_report(
     notes: Sequence[str] = (),
     extra_sections: Sequence[str] = (),
     baseline: dict[str, Any] | None = None,
+    env: dict[str, str] | None = None,
 ) -> Path:
-    """report.md and runtime_vs_accuracy.png in ``out_dir``; returns the report's path."""
+    """report.md and runtime_vs_accuracy.png in ``out_dir``; returns the report's path. ``env`` is the
+    environment of the run (default: this process's, now)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    env = environment()
+    env = env or environment()
     lines = ["# QP solver benchmark on qproll's own per-tick QPs", ""]
     lines += ["| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in env.items()]
     lines += [
