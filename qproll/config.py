@@ -885,6 +885,8 @@ def check_initial_grasp(task: TaskConfig) -> np.ndarray:
             if f"anchor body {f.anchor_body!r} is not in" in str(e):
                 raise task.error(("hand", "fingers", i, "anchor_body"), str(e)) from None
         raise task.error(("hand", "model_file"), f"cannot load the hand model: {e}") from None
+    except (RuntimeError, ValueError, OSError) as e:  # the model parser's own errors
+        raise task.error(("hand", "model_file"), f"cannot load the hand model: {e}") from None
     T_wo = task.object.pose.matrix()
     R_wo, p_wo = T_wo[:3, :3], T_wo[:3, 3]
     lo, hi = kin.position_limits()

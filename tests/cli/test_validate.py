@@ -129,6 +129,17 @@ def test_unparseable_files_name_the_line(tmp_path, capsys, text, line, expect):
     assert f"{path}:{line}:" in err and expect in err and "Traceback" not in err
 
 
+def test_unparseable_hand_model(tmp_path, capsys):
+    data = _base()
+    (tmp_path / "hand.xml").write_text("not a model\n")
+    data["hand"]["model_file"] = "hand.xml"
+    path = tmp_path / "t.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    assert main(["validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "hand.model_file: cannot load the hand model" in err and "Traceback" not in err
+
+
 def test_missing_task_file(tmp_path, capsys):
     assert main(["validate", str(tmp_path / "nope.yaml")]) == 2
     assert "cannot read the task file" in capsys.readouterr().err
