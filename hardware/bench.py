@@ -175,10 +175,55 @@ def run_benchmark(
     }
 
 
-if __name__ == "__main__":
+_ROUTINE = frozenset({"clamp_position", "limit_velocity", "limit_acceleration", "repeat", "recovered"})
+
+
+def closed_loop_through_emulator(
+    port: int, rate_hz: float, duration_s: float, realtime_priority: int | None = None, **hw: object
+) -> dict:
+    """:func:`run_loop` with :class:`SineController` through a driver to the emulator at ``port``.
+
+    Returns the loop summary plus ``states_during_run`` (supervisor states up to the controller's last
+    command), ``termination_reason`` and the driver's ``stats()``. Run it in its own process (``python -m
+    hardware.bench loop ...``) when ``realtime_priority`` is set: SCHED_FIFO then stays in that process.
+    """
+    from hardware.driver import HandDriver
+
+    drv = HandDriver({"hand_port": port, "rate_hz": rate_hz, "realtime_priority": realtime_priority, **hw})
+    try:
+        out = run_loop(drv, rate_hz, duration_s, SineController())
+        rows = drv.command_log
+        last = max(i for i, r in enumerate(rows) if r.desired_q is not None)
+        out["states_during_run"] = sorted({r.state.value for r in rows[: last + 1]})
+        out["termination_reason"] = drv.termination_reason.name
+        out["stale_readings"] = int(out["stale_readings"])
+        out["stats"] = drv.stats()
+        out["interventions"] = [str(i) for i in drv.interventions if i.kind not in _ROUTINE][-50:]
+        return out
+    finally:
+        drv.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m hardware.bench [timing] [N_TICKS] [RT_PRIORITY]`` prints :func:`run_benchmark` as JSON;
+    ``python -m hardware.bench loop PORT RATE_HZ DURATION_S [RT_PRIORITY]`` prints
+    :func:`closed_loop_through_emulator` as JSON."""
     import json
     import sys
 
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 10_000
-    rt = int(sys.argv[2]) if len(sys.argv) > 2 else None
+    a = list(sys.argv[1:] if argv is None else argv)
+    if a and a[0] == "loop":
+        rt = int(a[4]) if len(a) > 4 else None
+        r = closed_loop_through_emulator(int(a[1]), float(a[2]), float(a[3]), rt)
+        print(json.dumps(r, default=float))
+        return 0
+    if a and a[0] == "timing":
+        a = a[1:]
+    n = int(a[0]) if a else 10_000
+    rt = int(a[1]) if len(a) > 1 else None
     print(json.dumps(run_benchmark(n_ticks=n, realtime_priority=rt), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -55,7 +55,9 @@ class HardwareConfig(BaseModel):
     first_command_timeout_s: Pos = 30.0  # after activate(): hold the posture this long for a first command
 
     # -- stale sensors ------------------------------------------------------------------------------
-    stale_limit_joints_s: Pos = 0.02
+    # 50 hand ticks at 1 kHz: lost or late datagrams alone do not reach it (5 % loss makes a 50-gap
+    # practically impossible); a stalled or dead hand, or a stalled driver process, does.
+    stale_limit_joints_s: Pos = 0.05
     stale_limit_tactile_s: Pos | list[Pos] = 0.1  # one value for every finger, or one per finger
     stale_limit_object_s: Pos = 0.25
     stale_policy: Literal["hold", "stop"] = "hold"

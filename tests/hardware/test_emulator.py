@@ -94,76 +94,81 @@ def assert_no_hold_during_the_run(d: HandDriver) -> None:
     assert not bad, f"the supervisor went to {bad} during the run: {d.interventions}"
 
 
+def controller_process(port: int, duration_s: float = 1.5) -> dict:
+    """The stand-in controller loop through a driver, in its own process under SCHED_FIFO (below the
+    hand's priority), as on a real rig: other processes on a shared machine then cannot make its ticks
+    late. Returns :func:`hardware.bench.closed_loop_through_emulator`'s summary."""
+    cmd = [sys.executable, "-m", "hardware.bench", "loop", str(port), str(RATE), str(duration_s), "5"]
+    p = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ, OMP_NUM_THREADS="1")
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
 # -- closed loop -------------------------------------------------------------------------------------------
 
 
 def test_closed_loop_500hz_matches_pure_sim() -> None:
     """Same controller, same fake plant: stepped in simulated time vs through emulator + driver at 500 Hz.
 
-    Tolerances: tracking RMS within 5 mrad of the sim run's (1.7 % of the 0.3 rad amplitude; on an idle
-    machine the two agree to ~0.1 mrad, the slack is for a loaded 2-core CI machine whose stalls show up
-    in real time only); final joint angles and final object yaw within 0.03 rad (the distal joints move
-    at up to 1.9 rad/s: 0.03 rad is ~15 ms, i.e. a few ms of link and servo delay plus one 10 ms vision
-    frame).
+    Tolerances: tracking RMS within 2 mrad of the sim run's; final joint angles and final object yaw
+    within 0.02 rad (the distal joints move at up to 1.9 rad/s: 0.02 rad is ~10 ms, i.e. a few ms of link
+    and servo delay plus one 10 ms vision frame).
     """
     sim = run_loop(FakePlant(), RATE, 1.5, SineController())
     emu = emulator().start()
     try:
-        d = driver(emu.port)
-        try:
-            hw = run_loop(d, RATE, 1.5, SineController())
-            stats = d.stats()
-            assert_no_hold_during_the_run(d)
-        finally:
-            d.close()
+        hw = controller_process(emu.port)
     finally:
         emu.stop()
+    print(
+        f"\nfake plant 500 Hz: sim tracking RMS {sim['tracking_rms_rad'] * 1e3:.3f} mrad, through the "
+        f"emulator {hw['tracking_rms_rad'] * 1e3:.3f} mrad; final yaw {sim['final_object_yaw_rad']:.4f} / "
+        f"{hw['final_object_yaw_rad']:.4f} rad; rtt p50 {hw['stats']['rtt_s']['p50'] * 1e3:.2f} ms"
+    )
+    assert set(hw["states_during_run"]) <= {"track", "repeat"} and hw["termination_reason"] == "NONE"
     assert hw["hold_ticks"] == 0 and hw["stale_readings"] == 0
-    assert abs(hw["tracking_rms_rad"] - sim["tracking_rms_rad"]) < 0.005
-    assert np.abs(np.subtract(hw["final_q_rad"], sim["final_q_rad"])).max() < 0.03
-    assert abs(hw["final_object_yaw_rad"] - sim["final_object_yaw_rad"]) < 0.03
-    # It really ran in real time: never faster (step() waits for the wall clock); slower only by stalls
-    # of a loaded machine.
-    assert 1.5 - 2 * DT <= hw["wall_s"] < 3.0
-    # Deadline misses are a figure of the machine's load, not of correctness: hardware.bench reports them.
-    assert stats["deadline_misses"] < 0.5 * hw["ticks"]
-    assert stats["rtt_s"]["n"] > 0.9 * hw["ticks"] and stats["rtt_s"]["p50"] < 0.005
+    assert abs(hw["tracking_rms_rad"] - sim["tracking_rms_rad"]) < 0.002
+    assert np.abs(np.subtract(hw["final_q_rad"], sim["final_q_rad"])).max() < 0.02
+    assert abs(hw["final_object_yaw_rad"] - sim["final_object_yaw_rad"]) < 0.02
+    # It really ran in real time: never faster (step() waits for the wall clock).
+    assert 1.5 - 2 * DT <= hw["wall_s"] < 1.6
+    st = hw["stats"]
+    assert st["rtt_s"]["n"] > 0.9 * hw["ticks"] and st["rtt_s"]["p50"] < 0.005
 
 
 def test_closed_loop_with_5pct_loss_and_2ms_jitter() -> None:
     sim = run_loop(FakePlant(), RATE, 1.5, SineController())
     emu = emulator(faults={"loss": 0.05, "jitter_s": 0.002, "seed": 3}).start()
     try:
-        d = driver(emu.port)
-        try:
-            hw = run_loop(d, RATE, 1.5, SineController())
-            assert_no_hold_during_the_run(d)
-            c = d.ep.counters
-            assert c.out_of_order > 0  # 2 ms of jitter at a 1 ms hand tick reorders readings
-        finally:
-            d.close()
+        hw = controller_process(emu.port)
     finally:
         summary = emu.stop()
+    print(
+        f"\nfake plant 500 Hz, 5 % loss + 2 ms jitter: tracking RMS {hw['tracking_rms_rad'] * 1e3:.3f} mrad "
+        f"(sim {sim['tracking_rms_rad'] * 1e3:.3f}); driver rejected {hw['stats']['transport']['rejected_by_reason']}"
+    )
+    assert set(hw["states_during_run"]) <= {"track", "repeat"}, hw["interventions"]
+    assert hw["termination_reason"] == "NONE"
+    rej = hw["stats"]["transport"]["rejected_by_reason"]
+    assert rej.get("out_of_order", 0) > 0  # 2 ms of jitter at a 1 ms hand tick reorders readings
     assert summary["faults_tx"]["lost"] > 0 and summary["faults_rx"]["lost"] > 0
     assert hw["hold_ticks"] == 0
-    assert hw["tracking_rms_rad"] < sim["tracking_rms_rad"] + 0.008
-    assert np.abs(np.subtract(hw["final_q_rad"], sim["final_q_rad"])).max() < 0.04
+    assert hw["tracking_rms_rad"] < sim["tracking_rms_rad"] + 0.005
+    assert np.abs(np.subtract(hw["final_q_rad"], sim["final_q_rad"])).max() < 0.03
 
 
 def test_duplicated_reordered_and_corrupted_datagrams_are_counted_not_used() -> None:
     faults = {"duplicate": 0.05, "reorder": 0.05, "corrupt": 0.02, "seed": 5}
     emu = emulator(faults=faults).start()
     try:
-        d = driver(emu.port)
-        try:
-            hw = run_loop(d, RATE, 1.0, SineController())
-            assert_no_hold_during_the_run(d)
-            c = d.ep.counters
-            assert c.duplicates > 0 and c.out_of_order > 0 and c.rejected["bad_crc"] > 0
-        finally:
-            d.close()
+        hw = controller_process(emu.port, 1.0)
     finally:
         s = emu.stop()
+    assert set(hw["states_during_run"]) <= {"track", "repeat"}
+    rej = hw["stats"]["transport"]["rejected_by_reason"]
+    assert rej.get("duplicate", 0) > 0 and rej.get("out_of_order", 0) > 0 and rej.get("bad_crc", 0) > 0
     r = s["transport"]["rejected_by_reason"]
     assert r.get("bad_crc", 0) > 0 and r.get("duplicate", 0) > 0  # the hand side rejects them too
     assert s["faults_tx"]["corrupted"] > 0 and s["faults_rx"]["reordered"] > 0
