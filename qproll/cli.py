@@ -289,6 +289,9 @@ def cmd_run(args: argparse.Namespace) -> int:
                 close()  # writes the recorded QPs, if any
     finally:
         plant.close()
+    save_log = getattr(plant, "save_log", None)
+    if save_log is not None:
+        save_log(out_dir)  # the hardware driver's own log: every command sent, the supervisor's events
     error = summary.pop("_error", None)
     _print_summary(summary, out_dir, args.quiet)
     if error is not None:

@@ -59,3 +59,5 @@ def test_run_against_the_emulated_hand(tmp_path, capsys):
     assert np.all(np.isnan(log["slip_m"])) and s["max_slip_m"] is None
     assert np.all(log["normal_force_n"] > 0.5)
     assert (out / "plots" / "forces.png").is_file()
+    # The driver's own log sits beside ours.
+    assert (out / "hardware_commands.npz").is_file() and (out / "hardware.json").is_file()
