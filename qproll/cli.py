@@ -1,6 +1,7 @@
 """The ``qproll`` command: validate tasks, run them closed loop, plot runs, check the plant model, benchmark.
 
-Exit codes: 0 success; 1 the run executed but did not meet its success criteria (or an internal error);
+Exit codes: 0 success; 1 the run executed but did not meet its success criteria, stopped on an error, or
+an internal error;
 2 bad input (malformed or invalid task file, missing model file, unknown solver, unreachable grasp, a back
 end that is not installed); 130 interrupted by Ctrl-C (after the run folder was written).
 
@@ -23,7 +24,14 @@ from typing import Any
 
 import numpy as np
 
-from qproll.config import ConfigError, TaskConfig, dump_task, load_task
+from qproll.config import (
+    ConfigError,
+    TaskConfig,
+    check_initial_grasp,
+    dump_task,
+    load_task,
+    solver_installed,
+)
 from qproll.errors import QprollError
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -62,8 +70,6 @@ def check_task(task: TaskConfig, kinematics: bool = True) -> None:
     """Checks beyond the schema, raising :class:`ConfigError` located in the task file: the solver is
     installed, the ``plant.hardware`` section is valid (``hardware.config.HardwareConfig``), and the hand
     model loads and reaches the initial grasp (:func:`qproll.config.check_initial_grasp`)."""
-    from qproll.config import check_initial_grasp, solver_installed
-
     name = task.controller.solver.name
     if not solver_installed(name):
         raise task.error(("controller", "solver", "name"), f"QP solver {name!r} is not installed")
@@ -126,8 +132,6 @@ def _apply_overrides(task: TaskConfig, args: argparse.Namespace) -> TaskConfig:
             task.controller.kind = args.controller
         if args.solver is not None:
             task.controller.solver.name = args.solver
-            from qproll.config import solver_installed
-
             if not solver_installed(args.solver):
                 raise CliError(f"--solver {args.solver}: this QP solver is not installed")
     except ValidationError as e:
@@ -157,7 +161,8 @@ class ProgressBar:
     def __init__(self, label: str, stream: Any = None, enabled: bool = True):
         self.label, self.enabled = label, enabled
         self.stream = sys.stderr if stream is None else stream
-        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self._open = False
 
     def __call__(self, k: int, n: int, t_s: float, wall_s: float, status: str) -> None:
         if not self.enabled:
@@ -173,8 +178,15 @@ class ProgressBar:
         if self.tty:
             self.stream.write("\r" + line + ("\n" if k >= n else ""))
             self.stream.flush()
+            self._open = k < n
         elif k >= n or k == 0:
             self.stream.write(line + "\n")
+
+    def close(self) -> None:
+        """End the line of a run that stopped early."""
+        if self._open:
+            self.stream.write("\n")
+            self._open = False
 
 
 def execute_run(
@@ -185,8 +197,9 @@ def execute_run(
     out_dir: Path,
     progress: Any = None,
     plots: bool = True,
-) -> dict[str, Any]:
-    """Run the loop on a reset plant and controller and write the run folder; returns the summary.
+) -> tuple[dict[str, Any], BaseException | None]:
+    """Run the loop on a reset plant and controller and write the run folder; returns the summary and the
+    exception that stopped the loop, if one did.
 
     The folder gets ``task.yaml`` (the resolved task) before the loop starts, then ``log.npz``,
     ``summary.json`` and (unless ``plots`` is false) ``plots/*.png`` whatever way the run ended.
@@ -218,9 +231,7 @@ def execute_run(
         from qproll.plots import plot_run
 
         plot_run(out_dir)
-    if result.error is not None:
-        summary["_error"] = result.error
-    return summary
+    return summary, result.error
 
 
 def _make_plant(task: TaskConfig) -> Any:
@@ -280,10 +291,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         reference = make_reference(task, np.array(T_wo0))
         bar = ProgressBar(task.name, enabled=not args.quiet)
         try:
-            summary = execute_run(
+            summary, error = execute_run(
                 task, plant, controller, reference, out_dir, progress=bar, plots=not args.no_plots
             )
         finally:
+            bar.close()
             close = getattr(controller, "close", None)
             if close is not None:
                 close()  # writes the recorded QPs, if any
@@ -292,14 +304,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     save_log = getattr(plant, "save_log", None)
     if save_log is not None:
         save_log(out_dir)  # the hardware driver's own log: every command sent, the supervisor's events
-    error = summary.pop("_error", None)
     _print_summary(summary, out_dir, args.quiet)
     if error is not None:
         if args.debug:
             traceback.print_exception(error)
-        if isinstance(error, QprollError):
-            raise CliError(f"the run stopped: {summary['message']} (run folder: {out_dir})")
-        print(f"qproll run: the run stopped on an internal error: {summary['message']}", file=sys.stderr)
+        print(f"qproll run: the run stopped on an error: {summary['message']}", file=sys.stderr)
         return EXIT_FAILED
     if summary["end_reason"] == "interrupted":
         return EXIT_INTERRUPTED

@@ -40,9 +40,11 @@ def run_fake(tmp_path):
         controller = fakes_module.FakeController(task, **(controller_kw or {}))
         controller.reset(obs)
         out = tmp_path / name
-        summary = execute_run(
+        summary, error = execute_run(
             task, plant, controller, make_reference(task, plant.truth().T_wo), out, plots=plots
         )
+        if error is not None:
+            summary["error"] = error  # for the tests only: the exception that stopped the loop
         return summary, out, plant
 
     return run

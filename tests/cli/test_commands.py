@@ -69,16 +69,16 @@ def test_run_exit_code_when_the_criteria_fail(tmp_path, capsys, fake_backends):
     assert "FAILED" in capsys.readouterr().out
 
 
-def test_controller_error_exits_2_without_traceback(tmp_path, monkeypatch, capsys, fakes, fake_backends):
+def test_controller_error_exits_1_without_traceback(tmp_path, monkeypatch, capsys, fakes, fake_backends):
     monkeypatch.setattr(
         cli, "_make_controller", lambda task, names: fakes.FakeController(task, fail_at_s=0.1)
     )
     out = tmp_path / "r"
-    assert main(["run", str(FAKE_TASK), "--out", str(out), "--quiet", "--no-plots"]) == 2
+    assert main(["run", str(FAKE_TASK), "--out", str(out), "--quiet", "--no-plots"]) == 1
     err = capsys.readouterr().err
-    assert "infeasible" in err and "Traceback" not in err
+    assert "stopped on an error" in err and "infeasible" in err and "Traceback" not in err
     assert json.loads((out / "summary.json").read_text())["end_reason"] == "error"
-    assert main(["--debug", "run", str(FAKE_TASK), "--out", str(out), "--quiet", "--no-plots"]) == 2
+    assert main(["--debug", "run", str(FAKE_TASK), "--out", str(out), "--quiet", "--no-plots"]) == 1
     assert "Traceback" in capsys.readouterr().err
 
 

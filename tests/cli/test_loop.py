@@ -58,7 +58,7 @@ def test_controller_error_is_recorded_with_the_ticks_before_it(fake_task, run_fa
     assert summary["end_reason"] == "error"
     assert "infeasible" in summary["message"]
     assert summary["ticks"] == round(0.2 * fake_task.loop.rate_hz)
-    assert isinstance(summary.pop("_error"), Exception)
+    assert isinstance(summary["error"], Exception)
 
 
 def test_ctrl_c_finishes_the_tick_and_writes_everything(fake_task, run_fake):
