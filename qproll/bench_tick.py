@@ -5,8 +5,9 @@ on the MuJoCo plant) is recorded first, then every controller (the QP controller
 the paper's Ω-inversion baseline) replays the same observations in this process, each tick timed with
 ``time.perf_counter`` around ``controller.step``. Nothing of the plant is inside the timed region.
 
-Result: ``{"<controller>:<solver>": {"median_us", "p99_us", "mean_us", "max_us", "ticks", "phases_us",
-"statuses"}}`` with the baseline as ``"feedforward:none"``, plus ``"_meta"`` (task, CPU count,
+Result: ``{"<controller>:<solver>": {"median_us", "p99_us", "cpu_median_us", "cpu_p99_us", "mean_us",
+"max_us", "ticks", "phases_us", "statuses"}}`` (wall time, and the thread's CPU time, which leaves out
+preemption by other processes) with the baseline as ``"feedforward:none"``, plus ``"_meta"`` (task, CPU count,
 assembly, versions).
 """
 
@@ -56,21 +57,31 @@ def record_observations(task: TaskConfig, ticks: int) -> tuple[list, tuple[str, 
 def _time_controller(controller, observations: list) -> dict:
     controller.reset(observations[0])
     times = np.empty(len(observations) - 1)
+    cpu = np.empty(len(observations) - 1)
     phases: dict[str, list[float]] = {}
     statuses: dict[str, int] = {}
+    # The recorded observations are many small objects; left to the collector, every full collection
+    # would walk them and show up as a millisecond tick that the control loop itself does not have.
     gc.collect()
+    gc.freeze()
     for k, obs in enumerate(observations[1:]):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         controller.step(obs)
         times[k] = time.perf_counter() - t0
+        cpu[k] = time.thread_time() - c0
         info = controller.last_info
         statuses[info.status.value] = statuses.get(info.status.value, 0) + 1
         for name, v in info.phases_s.items():
             phases.setdefault(name, []).append(v)
-    us = times * 1e6
+    gc.unfreeze()
+    us, cpu_us = times * 1e6, cpu * 1e6
     return {
         "median_us": float(np.median(us)),
         "p99_us": float(np.percentile(us, 99)),
+        # CPU time of this thread: what the tick costs without the preemption a shared machine adds
+        "cpu_median_us": float(np.median(cpu_us)),
+        "cpu_p99_us": float(np.percentile(cpu_us, 99)),
         "mean_us": float(us.mean()),
         "max_us": float(us.max()),
         "ticks": len(us),
@@ -133,10 +144,12 @@ def bench_tick(
 
 def format_table(result: dict) -> str:
     """The result as a text table (one row per controller:solver)."""
-    lines = [f"{'controller:solver':28s} {'median µs':>10s} {'p99 µs':>10s} {'ticks':>7s}  statuses"]
+    head = f"{'controller:solver':24s} {'median µs':>10s} {'p99 µs':>10s} {'cpu med':>8s} {'cpu p99':>8s}"
+    lines = [f"{head} {'ticks':>6s}  statuses"]
     for key, r in result.items():
         if key.startswith("_"):
             continue
         st = ", ".join(f"{k} {v}" for k, v in r["statuses"].items())
-        lines.append(f"{key:28s} {r['median_us']:10.1f} {r['p99_us']:10.1f} {r['ticks']:7d}  {st}")
+        row = f"{key:24s} {r['median_us']:10.1f} {r['p99_us']:10.1f} {r['cpu_median_us']:8.1f} {r['cpu_p99_us']:8.1f}"
+        lines.append(f"{row} {r['ticks']:6d}  {st}")
     return "\n".join(lines)

@@ -155,7 +155,10 @@ class ProxqpBackend(SolverBackend):
         s.eps_abs = self.tolerance
         s.eps_rel = 0.0
         s.verbose = False
-        s.max_iter = 1000
+        # On the ill-conditioned per-tick QPs (H eigenvalues down to the joint-rate weight) proxsuite
+        # sometimes needs thousands of iterations (up to ~0.1 s); a tick cannot wait for that, so the
+        # iteration cap makes it a TIME_LIMIT instead.
+        s.max_iter = 300
         s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._lb = np.zeros(qp.n)
         self._ub = np.zeros(qp.n)

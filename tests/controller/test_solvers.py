@@ -43,7 +43,7 @@ def reference(qp: QPData) -> np.ndarray:
 @pytest.mark.parametrize("name", SOLVERS)
 def test_backend_matches_reference_over_a_sequence(name, rng):
     """One persistent object solves a drifting sequence (updated, warm-started) like a cold reference."""
-    backend = make_backend(name)
+    backend = make_backend(name, time_limit_s=1.0)
     qp = random_qp(rng)
     base = qp.copy()
     for k in range(5):
@@ -69,14 +69,14 @@ def test_infeasible_is_reported(name, rng):
     qp.C[1] = qp.C[0]
     qp.l[0], qp.u[0] = 1.0, 2.0
     qp.l[1], qp.u[1] = -2.0, -1.0
-    r = make_backend(name).solve(qp)
+    r = make_backend(name, time_limit_s=1.0).solve(qp)
     assert r.status in (QPStatus.INFEASIBLE, QPStatus.SOLVER_ERROR, QPStatus.TIME_LIMIT)
     assert r.status is not QPStatus.OPTIMAL
 
 
 @pytest.mark.parametrize("name", ["daqp", "proxqp", "osqp"])
 def test_non_finite_data_is_a_solver_error(name, rng):
-    backend = make_backend(name)
+    backend = make_backend(name, time_limit_s=1.0)
     qp = random_qp(rng)
     assert backend.solve(qp).status is QPStatus.OPTIMAL
     qp.g[0] = np.nan
