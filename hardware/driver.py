@@ -372,7 +372,6 @@ class HandDriver:
             raise HardwareError("the hand refused the e-stop reset")
         with self._lock:
             self._note(self._sup().reset_estop())
-            self.hand_state = ack.state
         if self._phase == "active":
             self._phase = "inactive"
 
@@ -554,6 +553,10 @@ class HandDriver:
                 missing += [f"tactile[{r.finger}]" for r in self._tactile if r.seq < 0]
                 if self._object.seq < 0:
                     missing.append("object pose")
+                if self.hand_state is not HandState.ACTIVE:
+                    # The ACK said ACTIVE, but a joint state sent before it may still be in flight: wait
+                    # for the hand's own report, so the first observation does not say "hand idle".
+                    missing.append("a joint state reporting ACTIVE")
                 if not missing:
                     return
                 if self.clock() > deadline:
@@ -628,8 +631,9 @@ class HandDriver:
                 self._hand_session = h.session
             return
         if isinstance(b, P.Ack):
+            # The hand state is taken from joint states and heartbeats only (ordered streams); an ACK can
+            # overtake a joint state sent before it and would make the state flip back and forth.
             self._acks[(int(b.acked_type), b.acked_seq)] = b
-            self.hand_state = b.state
             return
         if h.session != self._hand_session:
             self.ep.reject("wrong_session")  # readings from before a reset, or from a stale hand process

@@ -108,6 +108,11 @@ def test_cylinder_spin_through_the_emulator_matches_sim(
     assert hw["plant"] == "hardware" and hw["grasp_maintained"]
     assert hw["ticks"] == sim["ticks"]
     assert abs(hw["tracking_rms_rad"] - sim["tracking_rms_rad"]) < 0.015
-    assert set(os.listdir(tmp_path / "hw")) == set(os.listdir(sim_dir))  # the same run folder
+    # The same run folder, plus the driver's own log (desired vs applied, interventions, link counters).
+    assert set(os.listdir(tmp_path / "hw")) - set(os.listdir(sim_dir)) <= {
+        "hardware.json",
+        "hardware_commands.npz",
+    }
+    assert set(os.listdir(sim_dir)) <= set(os.listdir(tmp_path / "hw"))
     if faults:
         assert summary is not None and summary["faults_tx"]["lost"] > 0 and summary["faults_rx"]["lost"] > 0
