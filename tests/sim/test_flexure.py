@@ -195,3 +195,19 @@ def test_damping_tendons_realise_D():
         s = np.r_[3:6, 0:3] + idx.flex_dof_adr[i]
         assert np.allclose(d.qfrc_damper[s], -idx.D[i] @ d.qvel[s], rtol=1e-12, atol=1e-12)
         assert np.abs(d.qfrc_damper[s]).max() > 1e-3
+
+
+def test_plant_runs_the_same_with_either_backend():
+    """The numpy fallback inside the plant: 0.2 s of the settled cylinder grasp ends in the same state as
+    with the compiled law (1e-9 m or rad; the two differ by rounding only)."""
+    from sim.plant import SimPlant
+
+    task = load_task(PROBLEMS / "cylinder_spin.yaml")
+    a = SimPlant(task, flexure_backend="compiled", sensors=False)
+    b = SimPlant(task, flexure_backend="numpy", sensors=False)
+    assert (a.flexure.name, b.flexure.name) == ("compiled", "numpy")
+    a.reset()
+    b.reset()
+    a.step(0.2)
+    b.step(0.2)
+    assert np.abs(a.data.qpos - b.data.qpos).max() < 1e-9
