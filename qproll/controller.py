@@ -380,6 +380,8 @@ class QPController(_Base):
         self._t_now = obs.t
         sensed = self.sensing.update(obs)
         info.notes = tuple(sensed.notes)
+        if self.seq == 0 and self.assembly_note:
+            info.notes = (self.assembly_note, *info.notes)
         if not sensed.ok:
             return self._hold(obs, sensed.hold_reasons, t_start, info)
         t = obs.t - self.t0
@@ -455,6 +457,8 @@ class QPController(_Base):
             return self._hold(obs, [why], t_start, info)
         nq = self.sizes.nq
         dtheta = x[:nq].copy()
+        self.problem.last_qp = solved_qp
+        self.problem.x_prev[:] = dtheta
         xp = x[: self.sizes.nx] if use_full else self.problem.predict(dtheta)
         self._predictions(info, xp, dtheta, solved_qp if not use_full else None)
         self._V_pred[:] = info.V_o_pred

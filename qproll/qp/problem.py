@@ -112,6 +112,8 @@ class QPProblem:
         self.assembler: NumpyAssembler | object = self.reference_assembler
         self.x_pred = np.zeros(sizes.nx)
         self.acceleration_ok = True
+        self.last_qp: QPData = self.hard  # the QP solved at the last tick (hard, elastic or full)
+        self.x_prev = np.full(nq, np.nan)  # its solution's joint rates (NaN until a tick succeeded)
 
     def set_joint_limits(self, q_min: np.ndarray, q_max: np.ndarray) -> None:
         """Change the joint position limits [rad] (both assemblies)."""
@@ -160,6 +162,15 @@ class QPProblem:
         np.matmul(self.P.Mmap, dtheta, out=self.x_pred)
         self.x_pred += self.P.m0
         return self.x_pred
+
+    @property
+    def layout(self) -> Layout:
+        """Variable and row layout of the hard condensed QP."""
+        return self.hard.layout
+
+    def to_qpsolvers(self):
+        """The QP solved at the last tick as a :class:`qpsolvers.Problem` (P, q, G, h, A, b, lb, ub)."""
+        return self.last_qp.to_qpsolvers()
 
     def layout_dict(self) -> dict[str, np.ndarray]:
         """Variable/row layout of the hard QP, npz-compatible, with per-row names."""

@@ -98,9 +98,13 @@ def test_no_compiler_falls_back_to_numpy_and_says_so(cylinder_start, monkeypatch
 
     monkeypatch.setattr(codegen, "_compiler", lambda: None)
     monkeypatch.setenv("QPROLL_CACHE", str(tmp_path))
-    task, names, _ = cylinder_start
+    task, names, obs = cylinder_start
     c = QPController(task, HandKinematics.from_task(task, joint_names=names), assembly="auto")
     assert c.problem.assembler is c.problem.reference_assembler
     assert "no C compiler" in c.assembly_note
+    c.reset(obs)
+    c.step(obs)
+    assert "no C compiler" in c.last_info.notes[0]  # reported in the first tick's notes too
+    assert c.last_info.status.value == "optimal"
     with pytest.raises(RuntimeError, match="no C compiler"):
         QPController(task, HandKinematics.from_task(task, joint_names=names), assembly="compiled")

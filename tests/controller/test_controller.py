@@ -174,6 +174,9 @@ def test_record_qp_writes_a_solver_benchmark_set(cylinder_start, new_controller,
     assert list(d["row_names"][:2]) == ["friction[f0,facet0]", "friction[f0,facet1]"]
     assert len(d["soft_rows"]) > 0 and "layout_ineq_rows_names" in d
     np.testing.assert_array_equal(d["x_prev"][1], d["x"][0])
+    np.testing.assert_array_equal(c.problem.x_prev, d["x"][-1])
+    prob = c.problem.to_qpsolvers()
+    assert prob.P.shape == (nq, nq) and prob.G.shape[1] == nq
 
 
 @pytest.mark.slow

@@ -128,3 +128,29 @@ def test_bad_inputs_are_reported():
         hk.update(np.full(hk.nq, np.nan))
     with pytest.raises(InvalidInputError, match="permutation"):
         _hand(joint_names=["a"])
+
+
+SIM_HANDS = sorted((Path(__file__).resolve().parents[2] / "sim" / "models" / "qphand").glob("qphand*.xml"))
+
+
+@pytest.mark.parametrize("path", SIM_HANDS, ids=lambda p: p.stem)
+def test_shipped_hands_match_mujoco(path, rng):
+    """The plant's hand models: Pinocchio and MuJoCo agree on joint order, anchor poses and Jacobians."""
+    m = mujoco.MjModel.from_xml_path(str(path))
+    anchors = [m.body(b).name for b in range(m.nbody) if m.body(b).name.endswith("_anchor")]
+    hk = HandKinematics(path, anchors)
+    assert hk.joint_names == tuple(m.joint(i).name for i in range(m.njnt))
+    d = mujoco.MjData(m)
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    for _ in range(3):
+        q = _random_q(rng, hk)
+        hk.update(q)
+        d.qpos[:] = q
+        mujoco.mj_fwdPosition(m, d)
+        for i, name in enumerate(anchors):
+            b = m.body(name).id
+            np.testing.assert_allclose(hk.T_wa[i][:3, 3], d.xpos[b], atol=1e-12)
+            np.testing.assert_allclose(hk.T_wa[i][:3, :3], d.xmat[b].reshape(3, 3), atol=1e-12)
+            mujoco.mj_jacBody(m, d, jp, jr, b)
+            J_sp = np.vstack([jr, jp + np.cross(d.xpos[b], jr.T).T])
+            np.testing.assert_allclose(hk.jacobian(i), J_sp, atol=1e-12)
