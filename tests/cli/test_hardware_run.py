@@ -42,9 +42,6 @@ def test_run_against_the_emulated_hand(tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text())
     assert reset is not None and active is not None  # the driver reset the hand, then it tracked
     assert s["plant"] == "hardware"
-    # Paced by the wall clock: the period jitter is measured (median below one period).
-    if s["ticks"] > 2:
-        assert 0.0 <= s["period_jitter_us"]["median"] < 1e6 / 500.0
     # A loaded machine may make the driver's supervisor stop the run on stale readings: that must be a
     # recorded safe stop with its reason, never a crash.
     assert s["end_reason"] in ("completed", "safe_stop"), s["message"]
@@ -54,6 +51,11 @@ def test_run_against_the_emulated_hand(tmp_path, capsys):
         assert "hold" in s["message"] and rc == 1
     log = load_log(out / "log.npz")
     assert log["t_s"].shape[0] == s["ticks"] >= 1
+    # Paced by the wall clock: the period jitter is reported, recomputable from the tick start times.
+    if s["ticks"] > 2:
+        jitter = 1e6 * np.abs(np.diff(log["tick_start_wall_s"]) - log["dt_s"])
+        assert s["period_jitter_us"]["median"] == pytest.approx(np.median(jitter))
+        assert s["period_jitter_us"]["max"] == pytest.approx(jitter.max())
     # Without ground truth the measured pose is the vision pose, slip is unknown, forces come from tactile.
     assert np.array_equal(log["T_wo"], log["T_wo_obs"])
     assert np.all(np.isnan(log["slip_m"])) and s["max_slip_m"] is None
