@@ -96,11 +96,13 @@ def casadi_options(plugin: str, eps: float) -> dict[str, Any]:
             "hpipm": {"iter_max": 200, "res_g_max": eps, "res_b_max": eps, "res_d_max": eps, "res_m_max": eps}
         }
     if plugin == "highs":
+        # HiGHS never returned on some full-form ticks at 1e-9: its time limit [s] is the bound it offers
         return base | {
             "highs": {
                 "primal_feasibility_tolerance": max(eps, 1e-10),
                 "dual_feasibility_tolerance": max(eps, 1e-10),
                 "output_flag": False,
+                "time_limit": 0.1,
             }
         }
     raise ValueError(f"no options known for casadi conic plugin {plugin!r}")
