@@ -227,7 +227,7 @@ def execute_run(
     )
     summary = summarize(arrays, meta, task.success)
     write_summary(out_dir / "summary.json", summary)
-    if plots and summary["ticks"] > 1:
+    if plots:
         from qproll.plots import plot_run
 
         plot_run(out_dir)
@@ -348,7 +348,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     run_dir = Path(args.run_dir)
     if not (run_dir / "log.npz").is_file():
         raise CliError(f"{run_dir} is not a run folder (no log.npz in it).")
-    for p in plot_run(run_dir):
+    written = plot_run(run_dir)
+    if not written:
+        print(f"{run_dir}: the run recorded no ticks, nothing to plot", file=sys.stderr)
+    for p in written:
         print(p)
     return EXIT_OK
 

@@ -242,9 +242,12 @@ def plot_joints(log: dict, path: Path) -> None:
 
 
 def plot_run(run_dir: str | Path) -> list[Path]:
-    """Draw every plot of the run folder into ``run_dir/plots/``; returns the files written."""
+    """Draw every plot of the run folder into ``run_dir/plots/``; returns the files written (none for a
+    run that ended before its first tick)."""
     run_dir = Path(run_dir)
     log = load_log(run_dir / "log.npz")
+    if log["t_s"].size == 0:
+        return []
     out = run_dir / "plots"
     out.mkdir(exist_ok=True)
     paths = []

@@ -125,3 +125,14 @@ def test_progress_reports_ticks_and_status(fake_task, fakes):
     assert calls[-1][0] == n and calls[-1][1] == n
     assert calls[-1][2] == pytest.approx(n / fake_task.loop.rate_hz)
     assert calls[-1][4] == "optimal"
+
+
+@pytest.mark.parametrize("fail_at_s, ticks", [(0.0, 0), (0.005, 1)])
+def test_a_run_that_stops_at_once_still_writes_its_folder(fake_task, run_fake, fail_at_s, ticks):
+    _, out, _ = run_fake(fake_task, controller_kw={"fail_at_s": fail_at_s}, plots=True)
+    _, on_disk = _folder_complete(out)
+    assert on_disk["ticks"] == ticks and on_disk["end_reason"] == "error" and not on_disk["success"]
+    # Nothing measured is null, never NaN or a made-up zero.
+    assert (on_disk["tracking_rms_rad"] is None) == (ticks == 0)
+    assert (on_disk["tick_time_us"]["median"] is None) == (ticks == 0)
+    assert len(list((out / "plots").glob("*.png"))) == (0 if ticks == 0 else 5)
