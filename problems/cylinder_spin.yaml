@@ -2,7 +2,9 @@ name: cylinder_spin
 description: >
   The paper's Fig. 7 task: a vertical cylinder (60 mm diameter) on an axial support is spun back and
   forth by rolling three compliant hemispherical fingertips on it; the anchors move tangentially and the
-  domes roll, the object turns about the support axis.
+  domes roll, the object turns about the support axis. The stroke here is ±0.35 rad; the hand and domes
+  allow more: ±1 rad also succeeds in closed loop, with contacts up to 0.75 rad from the dome apex (cap
+  1.2 rad) and the swing joints at ±0.42 rad (limit 0.7 rad).
 hand:
   model_file: ../sim/models/qphand/qphand.xml
   base_pose: {position_m: [0.0, 0.0, 0.06]}
