@@ -59,7 +59,8 @@ class EmulatorProcess:
             text=True,
             env=env,
         )
-        threading.Thread(target=self._reader, daemon=True).start()
+        self._reader_thread = threading.Thread(target=self._reader, daemon=True)
+        self._reader_thread.start()
         t_end = time.monotonic() + self.ready_timeout_s
         while True:
             try:
@@ -74,8 +75,10 @@ class EmulatorProcess:
                 self.port = int(port)
                 return self
             if line == "":
+                self.proc.wait(timeout=5)
+                err = self._stderr()
                 self.stop()
-                raise RuntimeError(f"emulator exited before READY: {self._stderr()}")
+                raise RuntimeError(f"emulator exited before READY: {err}")
 
     def _reader(self) -> None:
         assert self.proc is not None and self.proc.stdout is not None
@@ -94,6 +97,8 @@ class EmulatorProcess:
         self.lines.put("")
 
     def _stderr(self) -> str:
+        if self._err.closed:
+            return ""
         self._err.seek(0)
         return self._err.read()[-2000:]
 
@@ -119,9 +124,12 @@ class EmulatorProcess:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(timeout=timeout_s)
-        t_end = time.monotonic() + 1.0
-        while self.summary is None and time.monotonic() < t_end:
-            time.sleep(0.01)
+        # The child has exited: its stdout reaches EOF, the reader ends, then the pipe can be closed.
+        self._reader_thread.join(timeout=2.0)
+        if p.stdout is not None and not self._reader_thread.is_alive():
+            p.stdout.close()
+        self._err.close()
+        self.proc = None
         return self.summary
 
     def __enter__(self) -> EmulatorProcess:
