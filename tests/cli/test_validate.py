@@ -143,3 +143,26 @@ def test_unparseable_hand_model(tmp_path, capsys):
 def test_missing_task_file(tmp_path, capsys):
     assert main(["validate", str(tmp_path / "nope.yaml")]) == 2
     assert "cannot read the task file" in capsys.readouterr().err
+
+
+def test_initial_grasp_given_as_joint_angles(tmp_path, capsys):
+    from qproll.config import check_initial_grasp
+
+    q = check_initial_grasp(load_task(BASE))  # the angles that reach the contact targets
+    data = _base()
+    path = tmp_path / "angles.yaml"
+
+    def validate(angles):
+        data["initial_grasp"] = {"joint_angles_rad": [float(a) for a in angles], "grip_force_n": 1.5}
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        return main(["validate", str(path)]), capsys.readouterr().err
+
+    assert validate(q) == (0, "")
+    # Fingers straightened away from the object do not touch it.
+    rc, err = validate([0.0] * len(q))
+    assert rc == 2 and "does not touch the object" in err and "initial_grasp.joint_angles_rad" in err
+    # An angle beyond its joint limit is named by its index.
+    beyond = list(q)
+    beyond[2] = 9.0
+    rc, err = validate(beyond)
+    assert rc == 2 and "initial_grasp.joint_angles_rad[2]" in err and "outside its limits" in err
