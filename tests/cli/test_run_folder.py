@@ -66,6 +66,11 @@ def test_docs_list_every_field_and_summary_key():
     text = (Path(__file__).parents[2] / "docs" / "run-folder.md").read_text()
     for name in [*FIELDS, *CONSTANTS, *SUMMARY_KEYS]:
         assert re.search(rf"`{re.escape(name)}`", text), f"docs/run-folder.md does not document {name}"
+    # The field table says what FIELDS says (shape, dtype, unit, meaning).
+    for name, (shape, dtype, unit, meaning) in FIELDS.items():
+        dims = "".join(f", {s}" for s in shape)
+        row = f"| `{name}` | (K{dims}) | {dtype} | {unit} | {meaning} |"
+        assert row in text, f"docs/run-folder.md: the row of {name} should read {row}"
 
 
 def test_log_matches_the_plant_ground_truth(fake_run, fakes):
