@@ -481,3 +481,36 @@ def test_frozen_or_dead_hand_is_detected(fault: str) -> None:
             d.close()
     finally:
         emu.stop()
+
+
+def test_close_moves_to_the_safe_posture_within_the_limits() -> None:
+    emu = emulator().start()
+    try:
+        d = driver(emu.port, shutdown_speed_fraction=0.5)
+        try:
+            q_safe = d.reset(0).joints.q.copy()  # the initial grasp posture is the default safe posture
+            target = q_safe + np.tile([0.3, -0.2, 0.4], 3)
+            hold_still(d, 0.6, target)
+            np.testing.assert_allclose(d.read().joints.q, target, atol=0.02)
+            n0 = len(d.command_log)
+        finally:
+            d.close()
+        rows = [r for r in d.command_log[n0:] if r.wire_mode is WireMode.TRACK]
+        q = np.array([r.applied_q for r in rows])
+        t = np.array([r.t_local for r in rows])
+        # The planned trajectory keeps to shutdown_speed_fraction of the limits (unit-tested); what was
+        # applied keeps to the limits themselves (±10 % for the log's time stamps, taken after the
+        # supervisor's own clock), whatever the timing of the loop was.
+        keep = np.diff(t) > 0.5 * DT
+        v = (np.diff(q, axis=0)[keep]) / np.diff(t)[keep][:, None]
+        assert np.abs(v).max() <= d.cfg.max_velocity_rad_s * 1.1
+        assert len(rows) >= 0.9 * 0.4 / (0.5 * 4.0) / DT  # the largest move (0.4 rad) at half speed took time
+        np.testing.assert_allclose(q[-1], q_safe, atol=1e-9)
+        assert (
+            d.command_log[-1].wire_mode is WireMode.STOP
+            and d.termination_reason is TerminationReason.SHUTDOWN
+        )
+        assert emu.wait_event("idle", 2.0, after=0) is not None
+    finally:
+        s = emu.stop()
+    assert s["state"] == "IDLE"
