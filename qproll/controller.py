@@ -255,6 +255,10 @@ class QPController(_Base):
             self.sizes, self.sensing.finger_names, self.q_min, self.q_max, self.v_max, self.a_max, self.dt
         )
         self._set_constants()
+        # the readings land in the parameter vector directly (nothing copied per tick)
+        P = self.problem.P
+        self.sensing.bind(P.T_af, P.nu, P.F_a, P.T_wo)
+        kinematics.bind(P.T_wa, P.J)
         name = solver or cfg.solver.name
         self.solver_name = name
         self._mk = lambda: make_backend(name, cfg.solver.tolerance, cfg.solver.time_limit_s)
@@ -330,13 +334,7 @@ class QPController(_Base):
     # -- the tick -----------------------------------------------------------------------------------
     def _fill_raw(self, t: float, pose_fresh: bool) -> None:
         """The raw fields of P (what the compiled assembly reads) and the desired rates."""
-        P, s = self.problem.P, self.sensing
-        P.T_wa[:] = self.kin.T_wa
-        P.T_af[:] = s.T_af
-        P.nu[:] = s.nu
-        P.F_a[:] = s.F_a
-        P.T_wo[:] = s.T_wo
-        P.J[:] = self.kin.J
+        P, s = self.problem.P, self.sensing  # T_wa, J, T_af, ν, F^a, T_wo are bound to P (see __init__)
         if self.sizes.surface == "given":
             s.derive()
             R_o, t_o = s.T_wo[:3, :3], s.T_wo[:3, 3]

@@ -131,6 +131,7 @@ class HandKinematics:
         self.T_wf0 = np.tile(np.eye(4), (n, 1, 1))
         self.J = np.zeros((6 * n, self.nq))
         self.q = np.full(self.nq, np.nan)
+        self._bound = False
 
     @classmethod
     def from_task(cls, task, joint_names: Sequence[str] | None = None) -> HandKinematics:
@@ -143,6 +144,18 @@ class HandKinematics:
             task.hand.base_pose.matrix(),
             joint_names,
         )
+
+    def bind(self, T_wa: np.ndarray, J: np.ndarray) -> None:
+        """Write the anchor poses and the Jacobian into the caller's arrays from now on (e.g. views of a
+        parameter vector, so that nothing is copied per tick). Shapes (n, 4, 4) and (6n, n_q)."""
+        if self._bound:
+            raise InvalidInputError("this HandKinematics already feeds a controller; give each its own")
+        if T_wa.shape != self.T_wa.shape or J.shape != self.J.shape:
+            raise InvalidInputError(f"bind needs arrays of shapes {self.T_wa.shape} and {self.J.shape}")
+        self._bound = True
+        T_wa[...] = self.T_wa
+        J[...] = self.J
+        self.T_wa, self.J = T_wa, J
 
     def position_limits(self, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Joint position limits [rad or m], shrunk by ``margin`` on both sides (infinite stay infinite)."""

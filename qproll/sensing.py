@@ -125,6 +125,14 @@ class GraspSensing:
         self._t_tactile = np.full(n, -math.inf)
         self._t_pose = -math.inf
 
+    def bind(self, T_af: np.ndarray, nu: np.ndarray, F_a: np.ndarray, T_wo: np.ndarray) -> None:
+        """Keep the readings in the caller's arrays from now on (e.g. views of a parameter vector)."""
+        for mine, theirs in ((self.T_af, T_af), (self.nu, nu), (self.F_a, F_a), (self.T_wo, T_wo)):
+            if mine.shape != theirs.shape:
+                raise InvalidInputError(f"bind: shape {theirs.shape}, expected {mine.shape}")
+            theirs[...] = mine
+        self.T_af, self.nu, self.F_a, self.T_wo = T_af, nu, F_a, T_wo
+
     def reset(self) -> None:
         self._t_tactile[:] = -math.inf
         self._t_pose = -math.inf

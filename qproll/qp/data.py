@@ -73,13 +73,16 @@ class QPData:
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
         self.H = np.zeros((n, n))
         self.g = np.zeros(n)
-        self.A = np.zeros((n_eq, n))
-        self.b = np.zeros(n_eq)
-        self.C = np.zeros((n_in, n))
-        self.l = np.full(n_in, -np.inf)
-        self.u = np.full(n_in, np.inf)
-        self.lb = np.full(n, -np.inf)
-        self.ub = np.full(n, np.inf)
+        # A and C, and the bounds, are views of stacked arrays in the order daqp takes them
+        # ([A; C], [ub; b; u], [lb; b; l]), so that backend reads them without copying.
+        self.AC = np.zeros((n_eq + n_in, n))
+        self.A, self.C = self.AC[:n_eq], self.AC[n_eq:]
+        self.upper = np.full(n + n_eq + n_in, np.inf)
+        self.lower = np.full(n + n_eq + n_in, -np.inf)
+        self.ub, self.b, self.u = self.upper[:n], self.upper[n : n + n_eq], self.upper[n + n_eq :]
+        self.lb, self.b_lower, self.l = self.lower[:n], self.lower[n : n + n_eq], self.lower[n + n_eq :]
+        self.b[:] = 0.0
+        self.b_lower[:] = 0.0
         self.layout = layout if layout is not None else Layout()
 
     def copy(self) -> QPData:

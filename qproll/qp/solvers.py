@@ -95,11 +95,9 @@ class DaqpBackend(SolverBackend):
         import daqp
 
         n, m_eq, m_in = qp.n, qp.n_eq, qp.n_in
-        self._AC = np.zeros((m_eq + m_in, n))
-        self._bu = np.zeros(n + m_eq + m_in)
-        self._bl = np.zeros(n + m_eq + m_in)
         self._sense = np.zeros(n + m_eq + m_in, dtype=np.intc)
         self._sense[n : n + m_eq] = 5
+        self._AC, self._bu, self._bl = qp.AC, qp.upper, qp.lower  # QPData keeps daqp's stacking
         self._fill(qp)
         self._model = daqp.Model()
         self._model.settings = {
@@ -113,13 +111,9 @@ class DaqpBackend(SolverBackend):
         self._fresh = True
 
     def _fill(self, qp: QPData) -> None:
-        n, m_eq = qp.n, qp.n_eq
-        self._AC[:m_eq] = qp.A
-        self._AC[m_eq:] = qp.C
-        self._bu[:n], self._bl[:n] = qp.ub, qp.lb
-        self._bu[n : n + m_eq] = qp.b
-        self._bl[n : n + m_eq] = qp.b
-        self._bu[n + m_eq :], self._bl[n + m_eq :] = qp.u, qp.l
+        if qp.AC is not self._AC:  # a different QPData of the same size: point at its arrays
+            self._AC, self._bu, self._bl = qp.AC, qp.upper, qp.lower
+        qp.b_lower[:] = qp.b
 
     def _solve(self, qp: QPData) -> tuple[np.ndarray, QPStatus, int, str]:
         if not self._fresh:
@@ -156,9 +150,10 @@ class ProxqpBackend(SolverBackend):
         s.eps_rel = 0.0
         s.verbose = False
         # On the ill-conditioned per-tick QPs (H eigenvalues down to the joint-rate weight) proxsuite
-        # sometimes needs thousands of iterations (up to ~0.1 s); a tick cannot wait for that, so the
-        # iteration cap makes it a TIME_LIMIT instead.
-        s.max_iter = 300
+        # sometimes needs thousands of inner iterations (tens of ms); a tick cannot wait for that, so the
+        # caps (outer 100, inner 20: at most ~20 ms) make it a TIME_LIMIT instead.
+        s.max_iter = 100
+        s.max_iter_in = 20
         s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._lb = np.zeros(qp.n)
         self._ub = np.zeros(qp.n)

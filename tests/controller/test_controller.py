@@ -149,7 +149,7 @@ def test_feedforward_baseline_is_the_min_norm_inversion(cylinder_start):
     obs3.object.T_wo[:3, 3] += [0.001, 0.0, 0.0]
     fb.step(obs3)
     assert np.abs(fb.last_info.V_o_des - V_ff).max() > 1e-3
-    assert make_controller(t2, kin).__class__ is QPController
+    assert make_controller(t2, HandKinematics.from_task(task, joint_names=names)).__class__ is QPController
     # the compiled path gives the same min-norm rates
     fc = FeedforwardController(
         t2, HandKinematics.from_task(task, joint_names=names), feedback=False, assembly="auto"
