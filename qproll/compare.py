@@ -591,7 +591,7 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
     return head + "\n".join(lines) + "\n"
 
 
-def _git_state(path: Path) -> dict[str, Any]:
+def _git_state() -> dict[str, Any]:
     """The commit of the code that ran and whether the working tree differed from it."""
     git = shutil.which("git")
     if git is None:
@@ -682,6 +682,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             flush=True,
         )
 
+    code = _git_state()  # the code as the runs start (others may change it meanwhile)
     t0 = time.perf_counter()
     try:
         records = compare(
@@ -709,7 +710,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         "jobs": args.jobs,
         "date_utc": stamp,
         "wall_time_s": time.perf_counter() - t0,
-        **_git_state(task_path),
+        **code,
     }
     doc = {
         "meta": meta,
