@@ -110,13 +110,7 @@ class _Recorder:
         self.q_app, self.dq_app, self.hold = a["q_applied"], a["dq_applied"], a["hold"]
         self.contact, self.F, self.F_a = a["in_contact"], a["F_con"], a["F_con_a_obs"]
         self.nu, self.nu_obs, self.p_o, self.p_w = a["nu_f"], a["nu_f_obs"], a["p_o"], a["p_w"]
-        self.fn, self.ft, self.usage, self.margin = (
-            a["normal_force_n"],
-            a["tangential_force_n"],
-            a["friction_usage"],
-            a["friction_margin_n"],
-        )
-        self.cap, self.cap_margin, self.slip = a["cap_angle_rad"], a["cap_margin_rad"], a["slip_m"]
+        self.fn, self.ft, self.slip = a["normal_force_n"], a["tangential_force_n"], a["slip_m"]
         self.status, self.relaxed, self.solve = a["qp_status"], a["qp_relaxed_rows"], a["qp_solve_time_s"]
         self.sigma, self.V_pred, self.V_target = a["sigma_min"], a["V_wo_pred"], a["V_wo_target"]
         self.pfn, self.pfm, self.pcm = (
@@ -164,7 +158,6 @@ class _Recorder:
             self._record_truth(k, self.truth())
         else:
             self._record_tactile(k, obs)
-        self._record_contact_metrics(k)
         if info is not None:
             self._record_info(k, info)
 
@@ -202,15 +195,6 @@ class _Recorder:
             fn = float(n_a @ f_a)
             self.fn[k, i] = -fn
             self.ft[k, i] = float(np.linalg.norm(f_a - fn * n_a))
-
-    def _record_contact_metrics(self, k: int) -> None:
-        fn, ft = self.fn[k], self.ft[k]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            self.usage[k] = ft / (self.mu * fn)
-        self.margin[k] = self.mu * fn - ft
-        c = np.clip(np.einsum("ij,ij->i", self.nu[k], self.axes), -1.0, 1.0)
-        self.cap[k] = np.arccos(c)
-        self.cap_margin[k] = self.cap_half - self.cap[k]
 
     def _record_info(self, k: int, info: Any) -> None:
         """The controller's TickInfo (qproll.controller)."""

@@ -132,12 +132,12 @@ class RunLog:
     """Preallocated per-tick buffers for ``n_ticks`` ticks of a hand with ``n_fingers`` and ``n_joints``.
 
     ``arrays[name][k]`` is tick k of field ``name``; the loop writes into them directly. ``n`` counts the
-    ticks recorded so far.
+    ticks recorded so far. ``constants`` are the arrays of :data:`CONSTANTS` (see :meth:`for_task`); the
+    fields derived from others (tracking errors, friction usage and margin, cap angle and margin) are
+    computed when the log is written.
     """
 
-    def __init__(
-        self, n_ticks: int, n_fingers: int, n_joints: int, constants: Mapping[str, Any] | None = None
-    ):
+    def __init__(self, n_ticks: int, n_fingers: int, n_joints: int, constants: Mapping[str, Any]):
         dims = {"F": n_fingers, "J": n_joints}
         self.arrays: dict[str, np.ndarray] = {}
         for name, (shape, dtype, _, _) in FIELDS.items():
@@ -147,7 +147,7 @@ class RunLog:
         self.capacity = n_ticks
         self.status_names: list[str] = []
         self._status_codes: dict[str, int] = {}
-        self.constants: dict[str, Any] = {"schema_version": np.int64(SCHEMA_VERSION), **(constants or {})}
+        self.constants: dict[str, Any] = {"schema_version": np.int64(SCHEMA_VERSION), **constants}
 
     @classmethod
     def for_task(cls, task: Any, n_ticks: int, joint_names: list[str]) -> RunLog:
@@ -183,6 +183,7 @@ class RunLog:
         out = {name: a[:n] for name, a in self.arrays.items()}
         out["err_rot_rad"][:], out["err_pos_m"][:] = pose_errors(out["T_wo_des"], out["T_wo"])
         out.update(self.constants)
+        _contact_metrics(out)
         out["qp_status_names"] = np.array(self.status_names or ["none"], dtype=str)
         out["dt_s"] = np.float64(math.nan)
         return out
@@ -193,6 +194,21 @@ class RunLog:
         out["dt_s"] = np.float64(dt_s)
         np.savez(path, **out)
         return out
+
+
+def _contact_metrics(out: dict[str, np.ndarray]) -> None:
+    """Friction usage and margin, cap angle and margin, from the logged forces and contact directions:
+
+    .. math:: u = \\lVert f_t\\rVert / (\\mu\\lambda_N),\\quad m = \\mu\\lambda_N - \\lVert f_t\\rVert,
+              \\quad \\theta = \\arccos(a_f\\cdot\\nu),\\quad \\gamma_{max} - \\theta
+    """
+    mu, fn, ft = float(out["friction_mu"]), out["normal_force_n"], out["tangential_force_n"]
+    with np.errstate(divide="ignore", invalid="ignore"):  # no contact: λ_N = 0, usage undefined (NaN)
+        out["friction_usage"][:] = ft / (mu * fn)
+    out["friction_margin_n"][:] = mu * fn - ft
+    c = np.einsum("kij,ij->ki", out["nu_f"], out["dome_axis"])
+    out["cap_angle_rad"][:] = np.arccos(np.clip(c, -1.0, 1.0))
+    out["cap_margin_rad"][:] = out["cap_half_angle_rad"] - out["cap_angle_rad"]
 
 
 def pose_errors(T_des: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
