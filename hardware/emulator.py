@@ -43,7 +43,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hardware import protocol as P
 from hardware.states import HandState, TerminationReason, WireMode
-from hardware.transport import Address, UdpEndpoint
+from hardware.transport import Address, TransportConfigError, UdpEndpoint
 from qproll.plant import Command, CommandMode, Plant
 
 Prob = Annotated[float, Field(ge=0.0, le=1.0)]
@@ -113,6 +113,13 @@ def plant_joint_limits(plant: Plant) -> tuple[np.ndarray, np.ndarray] | None:
     return None
 
 
+def _print_line(s: str) -> None:
+    try:
+        print(s, flush=True)
+    except BrokenPipeError:
+        pass  # whoever read our stdout has gone; the hand keeps its behaviour regardless
+
+
 class _Link:
     """One direction of the faulty link: decides per datagram what arrives, when, and how many times."""
 
@@ -170,7 +177,7 @@ class Emulator:
         self.plant = plant
         self.cfg = config
         self.period_s = 1.0 / config.rate_hz
-        self._out = out or (lambda s: print(s, flush=True))
+        self._out = out or _print_line
         key = P.read_key_file(str(config.key_file)) if config.key_file else None
         self.ep = UdpEndpoint(config.host, config.port, key=key, accept_any_source=True)
         f = config.faults
@@ -595,7 +602,11 @@ def main(argv: Any = None) -> int:
         task = load_task(a.task)
         plant = make_plant_from_task(a.task)
         cfg = emulator_config_for_task(task, **common, **given)
-    serve(plant, cfg, a.seed)
+    try:
+        serve(plant, cfg, a.seed)
+    except (TransportConfigError, PermissionError, ValueError) as e:
+        print(f"python -m hardware.emulator: {e}", file=sys.stderr)
+        return 2
     return 0
 
 
