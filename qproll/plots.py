@@ -93,8 +93,12 @@ def plot_forces(log: dict, path: Path) -> None:
     fig, ax = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     for i, name in enumerate(names):
         ax[0].plot(t, log["normal_force_n"][:, i], color=colors[i], label=name)
+        ax[0].plot(t, log["pred_normal_force_n"][:, i], color=colors[i], ls=":", lw=1)
         ax[1].plot(t, log["friction_usage"][:, i], color=colors[i], label=name)
+    ax[0].plot([], [], "k:", lw=1, label="controller's prediction")
     f_min = float(log["min_normal_force_n_criterion"])
+    f_ctl = float(log["controller_min_normal_force_n"])
+    ax[0].axhline(f_ctl, color="0.4", ls="-.", lw=1, label=f"controller's bound {f_ctl:g} N")
     ax[0].axhline(f_min, color="k", ls="--", lw=1, label=f"minimum (success) {f_min:g} N")
     ax[0].set_ylim(bottom=0.0)
     ax[0].set_ylabel("normal force λ_N [N]")
