@@ -60,3 +60,12 @@ def test_qp_keeps_the_grasp_with_sensor_noise(tmp_path, name, seed):
     assert s["min_normal_force_n"] >= task.success.min_normal_force_n
     assert s["max_slip_m"] <= task.success.max_slip_m
     assert s["success"] and rc == 0, s["failures"]
+
+
+@pytest.mark.parametrize("kind", ["feedforward", "feedforward+feedback"])
+def test_baseline_controllers_run_through_the_cli(tmp_path, kind):
+    _, s, out = _run(
+        tmp_path, REPO / "problems" / "cylinder_spin.yaml", "--duration", "0.5", "--controller", kind
+    )
+    assert s["controller"] == kind and s["ticks"] == 250 and s["end_reason"] == "completed"
+    assert load_task(out / "task.yaml").controller.kind == kind  # the resolved task has the override
