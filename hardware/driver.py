@@ -71,7 +71,7 @@ class CommandLogRow:
     """Desired and applied commands side by side. ``desired_*`` is None for substitutes the watchdog
     sent on its own (repeat, hold, stop)."""
 
-    t_local: float  # driver monotonic clock [s]
+    t_local: float  # driver monotonic clock when it was sent [s]
     t_hand: float  # estimated hand clock [s]
     desired_q: np.ndarray | None
     desired_dq: np.ndarray | None
@@ -80,6 +80,7 @@ class CommandLogRow:
     wire_mode: WireMode
     state: SupervisorState
     interventions: tuple[str, ...]
+    t_applied: float = math.nan  # supervisor clock when it decided (the time its rate limits use) [s]
 
 
 class HandDriver:
@@ -204,14 +205,28 @@ class HandDriver:
             traj = shutdown_trajectory(q0, safe, frac * L.v_max, frac * L.a_max, self.cfg.period_s)
             t_end = self.clock() + self.cfg.shutdown_timeout_s
             self._next_deadline = None
+            stopped = (SupervisorState.ESTOP, SupervisorState.STOP)
             for q in traj:
                 # The shutdown goes through the same clamps and rate limits as any command.
                 self.write(Command(self.time, q, np.zeros_like(q)))
                 self.step(self.cfg.period_s)
-                if self.clock() > t_end or sup.state in (SupervisorState.ESTOP, SupervisorState.STOP):
+                if self.clock() > t_end or sup.state in stopped:
                     break
+            # A late tick (repeat) or a rate limit may leave the stream short of the end: keep asking for
+            # the safe posture itself until it is applied exactly (bounded by shutdown_timeout_s).
+            while (
+                not np.array_equal(sup.last_applied, safe)
+                and self.clock() <= t_end
+                and sup.state not in stopped
+            ):
+                self.write(Command(self.time, safe, np.zeros_like(safe)))
+                self.step(self.cfg.period_s)
         with self._lock:
-            self._note(sup.stop(TerminationReason.SHUTDOWN, "deactivated: moved to the safe posture"))
+            reached = np.allclose(sup.last_applied, safe, rtol=0.0, atol=1e-12)
+            why = (
+                "moved to the safe posture" if reached else "safe posture not reached (stopped where it was)"
+            )
+            self._note(sup.stop(TerminationReason.SHUTDOWN, f"deactivated: {why}"))
             self._send_output(sup.filter(Command(self.time, sup.last_applied, np.zeros(len(q0)))), None)
         try:
             self._request(P.Control(P.ControlAction.DEACTIVATE))
@@ -409,6 +424,7 @@ class HandDriver:
         return {
             "t_local": np.array([r.t_local for r in rows]),
             "t_hand": np.array([r.t_hand for r in rows]),
+            "t_applied": np.array([r.t_applied for r in rows]),
             "desired_q": np.array([r.desired_q if r.desired_q is not None else nan for r in rows]).reshape(
                 -1, n
             ),
@@ -508,6 +524,7 @@ class HandDriver:
                 out.wire_mode,
                 self._sup().state,
                 tuple(c.interventions),
+                c.t,
             )
         )
         self._note(out.interventions)

@@ -378,7 +378,9 @@ class Supervisor:
             by_acc = np.any(np.abs(v_req[j]) <= L.v_max[j])
             kind = "limit_acceleration" if by_acc else "limit_velocity"
             ivs.append(Intervention(now, kind, f"joints {j.tolist()} rate-limited"))
-        q = np.clip(self._q + v * dt, L.soft_min, L.soft_max)
+        # Where no rate limit bit, apply the (clamped) target itself: q_prev + ((q_c − q_prev)/dt)·dt is not
+        # q_c in floating point, and the stream should land exactly where it was sent.
+        q = np.where(v == v_req, q_c, np.clip(self._q + v * dt, L.soft_min, L.soft_max))
         dq = np.clip(dq_d, -L.v_max, L.v_max)
         if np.any(v != v_req):
             dq = v  # the feedforward rate must agree with the rate actually applied
