@@ -3,8 +3,9 @@
 The hand file (task.hand.model_file) holds only the hand; this module adds, with MjSpec:
 
 * per finger, a fingertip body ``<finger>_tip`` under the anchor body at the flexure rest frame T_af0,
-  with 3 slide + 3 hinge joints (zero = rest), the dome (a sphere of the fingertip radius) and fixed
-  tendons that realise the flexure damping D = damping_s·K (implicitly integrated). The flexure
+  with 3 slide + 3 hinge joints (zero = rest), the dome (a sphere of the fingertip radius) and the
+  flexure damping D = damping_s·K as joint damping (diagonal K) or fixed tendons along K's
+  eigenvectors (coupled K), implicitly integrated. The flexure
   *stiffness* is not a MuJoCo spring: :mod:`sim.flexure` applies the exact law each step.
 * the object (cylinder, sphere, ellipsoid, or box with rounded edges) with its environment joint:
   ``hinge`` (axial support), ``screw`` (hinge and slide coupled by a joint equality, hinge = slide/pitch),
@@ -277,14 +278,25 @@ def _add_fingertip(spec: mujoco.MjSpec, task: TaskConfig, i: int, solref: list[f
         density=0.0,
         rgba=[0.2, 0.5, 0.9, 0.8],
     )
-    # Flexure damping D = damping_s·K on the joint velocities: one fixed tendon per eigenvector of K.
-    lam, V = np.linalg.eigh(fc.flexure.stiffness.K())
-    # K's coordinates are (ω, v): hinges first, then slides (the joints themselves are slides first).
+    # Flexure damping D = damping_s·K on the joint rates, ordered like K's coordinates (ω, v): hinges
+    # first, then slides (the joints themselves are slides first). A diagonal K needs only joint damping;
+    # a coupled K gets one fixed tendon per eigenvector (tendons double the cost of mj_step).
+    K = fc.flexure.stiffness.K()
     names = [f"{fc.name}_flex_r{k}" for k in range(3)] + [f"{fc.name}_flex_s{k}" for k in range(3)]
+    c = fc.flexure.damping_s
+    if c == 0.0:
+        return
+    if not np.any(K - np.diag(np.diag(K))):
+        for j, name in enumerate(names):
+            spec.joint(name).damping = [
+                c * K[j, j],
+                0.0,
+                0.0,
+            ]  # MuJoCo 4 keeps 3 coefficients; the first is linear
+        return
+    lam, V = np.linalg.eigh(K)
     for k in range(6):
-        if fc.flexure.damping_s == 0.0:
-            break
-        t = spec.add_tendon(name=f"{fc.name}_flex_d{k}", damping=fc.flexure.damping_s * lam[k])
+        t = spec.add_tendon(name=f"{fc.name}_flex_d{k}", damping=c * lam[k])
         for j in range(6):
             t.wrap_joint(names[j], float(V[j, k]))
 

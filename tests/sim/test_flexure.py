@@ -182,10 +182,13 @@ def test_static_stiffness_matches_K():
         assert np.abs(K_meas[rows, cols] - K[rows, cols]).max() < 1e-6 * np.abs(K[rows, cols]).max()
 
 
-def test_damping_tendons_realise_D():
-    """The fixed tendons' damping acting on the flexure joint rates is D = damping_s·K."""
-    task = _task_with_full_K()
+@pytest.mark.parametrize("coupled", [True, False], ids=["tendons (coupled K)", "joint damping (diagonal K)"])
+def test_damping_realises_D(coupled):
+    """The damping acting on the flexure joint rates is D = damping_s·K, with a coupled K (fixed tendons)
+    and a diagonal one (joint damping)."""
+    task = _task_with_full_K() if coupled else load_task(PROBLEMS / "cylinder_spin.yaml")
     m, idx = build_model(task)
+    assert m.ntendon == (6 * idx.n_fingers if coupled else 0)
     d = mujoco.MjData(m)
     rng = np.random.default_rng(1)
     d.qvel[:] = rng.normal(size=m.nv)
