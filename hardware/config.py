@@ -69,6 +69,9 @@ class HardwareConfig(BaseModel):
     shutdown_speed_fraction: Annotated[float, Field(gt=0.0, le=1.0)] = 0.25  # of max velocity/acceleration
     shutdown_timeout_s: Pos = 5.0
 
+    # -- log ----------------------------------------------------------------------------------------
+    command_log_max_rows: int = Field(300_000, ge=1000)  # 10 min at 500 Hz; older rows are dropped (counted)
+
     @model_validator(mode="after")
     def _check(self) -> HardwareConfig:
         beyond = [h for h in (self.hand_host, self.bind_host) if not is_loopback(h)]

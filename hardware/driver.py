@@ -117,6 +117,7 @@ class HandDriver:
         self.deadline_misses = 0
         self.steps = 0
         self.io_errors = 0
+        self.command_log_dropped = 0
         self._next_deadline: float | None = None
         self._clear_readings()
 
@@ -414,6 +415,8 @@ class HandDriver:
                 "step_lateness_s": _pct(late),
                 "interventions": len(self.interventions),
                 "io_errors": self.io_errors,
+                "command_log_rows": len(self.command_log),
+                "command_log_dropped": self.command_log_dropped,
             }
 
     def command_log_arrays(self) -> dict[str, np.ndarray]:
@@ -527,6 +530,11 @@ class HandDriver:
                 c.t,
             )
         )
+        if len(self.command_log) > self.cfg.command_log_max_rows:
+            # Bounded memory on long runs: the oldest half goes (the loop's own run log has every tick).
+            n = len(self.command_log) // 2
+            del self.command_log[:n]
+            self.command_log_dropped += n
         self._note(out.interventions)
 
     def _note(self, ivs: list[Intervention]) -> None:
