@@ -513,8 +513,9 @@ class Emulator:
 
 def emulator_config_for_task(task: Any, **overrides: Any) -> EmulatorConfig:
     """The emulator settings that match a task's ``plant.hardware`` section: it listens where the driver
-    will look (``hand_host``/``hand_port``, same key file) and ticks once per physics step of the task's
-    MuJoCo plant (``plant.sim.timestep_s``)."""
+    will look (``hand_host``/``hand_port``, same key file), ticks once per physics step of the task's
+    MuJoCo plant (``plant.sim.timestep_s``) and, when the driver is given ``realtime_priority``, runs
+    SCHED_FIFO five levels above it."""
     from hardware.config import HardwareConfig
 
     hw = HardwareConfig.model_validate(task.plant.hardware)
@@ -523,6 +524,8 @@ def emulator_config_for_task(task: Any, **overrides: Any) -> EmulatorConfig:
         "port": hw.hand_port,
         "key_file": hw.key_file,
         "rate_hz": 1.0 / task.plant.sim.timestep_s,
+        # A controller that runs real-time gets a hand above it, as firmware would be.
+        "realtime_priority": None if hw.realtime_priority is None else min(99, hw.realtime_priority + 5),
     }
     cfg.update(overrides)
     return EmulatorConfig(**cfg)

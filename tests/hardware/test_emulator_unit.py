@@ -63,3 +63,23 @@ def test_fault_link_counts_and_bounds() -> None:
     assert sum(d != data for _, d, _ in out) > 100
     off = _Link(f, False, random.Random(0))
     assert off.schedule(data, None, now) == [(now, data, None)]
+
+
+def test_emulator_listens_where_the_task_says_the_hand_is() -> None:
+    from pathlib import Path
+
+    import pytest
+
+    from hardware.emulator import emulator_config_for_task
+
+    task_file = Path(__file__).resolve().parents[2] / "problems" / "cylinder_spin.yaml"
+    if not task_file.is_file():
+        pytest.skip("no cylinder_spin task")
+    from qproll.config import load_task
+
+    task = load_task(task_file)
+    task.plant.hardware = {"hand_port": 47123, "realtime_priority": 5}
+    cfg = emulator_config_for_task(task, command_timeout_s=0.3)
+    assert (cfg.host, cfg.port, cfg.key_file) == ("127.0.0.1", 47123, None)
+    assert cfg.rate_hz == pytest.approx(1.0 / task.plant.sim.timestep_s)
+    assert cfg.realtime_priority == 10 and cfg.command_timeout_s == 0.3
