@@ -330,13 +330,13 @@ class SimPlant:
             return
         con = d.contact
         pf, slip, dt = self._pair_dict, self._slip, self._dt
-        v = d.efc_vel
+        v = d.efc_vel.tolist()
         # A plain loop on Python scalars: a step has a handful of contacts, and numpy's per-call cost would
         # dominate.
         for (g1, g2), a in zip(con.geom.tolist(), con.efc_address.tolist(), strict=True):
             i = pf.get((g1, g2))
             if i is not None and a >= 0:
-                v1, v2 = float(v[a + 1]), float(v[a + 2])
+                v1, v2 = v[a + 1], v[a + 2]
                 slip[i] += math.sqrt(v1 * v1 + v2 * v2) * dt
 
     # ------------------------------------------------------------------------------------------------
