@@ -27,7 +27,8 @@ def test_run_against_the_emulated_hand(tmp_path, capsys):
     data = yaml.safe_load(TASK.read_text())
     data["hand"]["model_file"] = str(load_task(TASK).model_path())
     task_file.write_text(yaml.safe_dump(data, sort_keys=False))
-    with process.EmulatorProcess([str(task_file)], max_duration_s=60.0) as emu:
+    # Generous timeouts: CI machines are shared, and a cold cache compiles the plant's flexure law first.
+    with process.EmulatorProcess([str(task_file)], ready_timeout_s=90.0, max_duration_s=150.0) as emu:
         # A generous connect timeout: CI machines are shared and the emulator starts a MuJoCo model.
         data["plant"]["hardware"] = {"hand_host": emu.host, "hand_port": emu.port, "connect_timeout_s": 10.0}
         task_file.write_text(yaml.safe_dump(data, sort_keys=False))
