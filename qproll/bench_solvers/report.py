@@ -17,7 +17,7 @@ import numpy as np
 
 from qproll.bench_solvers.qpset import QPSet
 from qproll.bench_solvers.runner import COLUMNS, TickResult
-from qproll.bench_solvers.settings import Level, casadi_options, solver_settings
+from qproll.bench_solvers.settings import Level, casadi_options, qpsolvers_settings, solver_settings
 from qproll.bench_solvers.stats import SHIFT_US, TIME_LIMIT_US, Summary
 
 __all__ = ["SUCCESS_FOR_HEADLINE", "environment", "headline", "read_csv", "write_csv", "write_report"]
@@ -215,11 +215,14 @@ def _settings_section(labels: Sequence[str], levels: Sequence[Level]) -> list[st
         per = []
         for lv in levels:
             try:
-                s = casadi_options(name, lv.eps) if api == "casadi" else solver_settings(name, lv.eps)
+                if api == "casadi":
+                    s = casadi_options(name, lv.eps)
+                elif api == "qpsolvers":
+                    s = qpsolvers_settings(name, lv.eps)
+                else:
+                    s = solver_settings(name, lv.eps)
             except ValueError:
                 s = {}
-            if api == "qpsolvers":
-                s = {k: v for k, v in s.items() if k != "presolve_enable"}
             per.append(f"{lv.name}: `{json.dumps(s, sort_keys=True)}`")
         lines.append(f"- **{label}** — " + "; ".join(per))
     return lines

@@ -9,8 +9,9 @@ Modes (docs/solver-benchmark.md):
   change (vector update + solve timed), judged against that twin's own references.
 
 Tick 0 is the task-start tick in every mode (the persistent setup solves it untimed), so every mode is
-judged on ticks 1 … N−1. Each sequence is run ``repeats`` times; a tick's runtime is the median over the
-repeats (``runtime_min_us`` keeps the minimum); solutions are those of the first repeat (the solvers are
+judged on ticks 1 … N−1. Each sequence is run ``repeats`` times (once if the first run took longer than
+:data:`REPEAT_BUDGET_S`); a tick's runtime is the median over the repeats (``runtime_min_us`` keeps the
+minimum); solutions are those of the first repeat (the solvers are
 deterministic). The garbage collector is off while timing.
 
 Judgement of one tick at tolerance ε (residuals computed from the data, never taken from the solver):
@@ -37,7 +38,9 @@ from qproll.bench_solvers.reference import Reference, RefStatus, reference_solut
 from qproll.bench_solvers.residuals import kkt_residuals
 from qproll.bench_solvers.settings import Level
 
-__all__ = ["COLUMNS", "TickResult", "run_benchmark"]
+__all__ = ["COLUMNS", "REPEAT_BUDGET_S", "TickResult", "run_benchmark"]
+
+REPEAT_BUDGET_S = 20.0  # a sequence whose first run took longer than this is not repeated
 
 
 @dataclass
@@ -112,7 +115,10 @@ def _time_sequence(b: Backend, mode: str, N: int, repeats: int) -> tuple[np.ndar
     try:
         with warnings.catch_warnings():  # qpsolvers warns at every dense→sparse conversion and failed solve
             warnings.simplefilter("ignore")
+            t_seq = time.perf_counter()
             for rep in range(repeats):
+                if rep and time.perf_counter() - t_seq > REPEAT_BUDGET_S:
+                    break  # a slow path is timed once: its per-tick runtimes come from fewer repeats
                 if mode != "cold":
                     b.read(b.setup(0))
                 for k in range(1, N):
@@ -189,8 +195,8 @@ def run_benchmark(
                                 found=bool(sol.found),
                                 status=sol.status,
                                 iterations=sol.iterations,
-                                runtime_us=float(np.median(times[:, k])),
-                                runtime_min_us=float(np.min(times[:, k])),
+                                runtime_us=float(np.nanmedian(times[:, k])),
+                                runtime_min_us=float(np.nanmin(times[:, k])),
                                 n_var=qps.n,
                                 n_eq=qps.n_eq,
                                 n_in=qps.n_in,

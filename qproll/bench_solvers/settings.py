@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["LEVELS", "MAX_ITER_PROXQP", "Level", "casadi_options", "solver_settings"]
+__all__ = ["LEVELS", "MAX_ITER_PROXQP", "Level", "casadi_options", "qpsolvers_settings", "solver_settings"]
 
 
 @dataclass(frozen=True)
@@ -23,9 +23,11 @@ class Level:
     eps: float
 
 
-# proxsuite's default (10 000) lets an infeasible tick run for ~0.5 s; 1000 iterations is already ~20×
-# what a feasible tick needs here. Every other solver keeps its default iteration limit.
-MAX_ITER_PROXQP = 1000
+# proxsuite's defaults (10 000 outer × up to 1500 inner iterations) let an infeasible tick run for
+# seconds (500 000 iterations seen: it does not flag these ticks infeasible); 200 × 50 bounds a tick to
+# 10 000 and is far above what a feasible tick needs here. Every other solver keeps its own defaults.
+MAX_ITER_PROXQP = 200
+MAX_ITER_IN_PROXQP = 50
 
 LEVELS: dict[str, Level] = {
     lv.name: lv for lv in (Level("low", 1e-3), Level("mid", 1e-6), Level("high", 1e-9))
@@ -39,6 +41,7 @@ def solver_settings(solver: str, eps: float) -> dict[str, Any]:
     if solver == "proxqp":
         return {
             "max_iter": MAX_ITER_PROXQP,
+            "max_iter_in": MAX_ITER_IN_PROXQP,
             "eps_abs": eps,
             "eps_rel": 0.0,
             "check_duality_gap": True,
@@ -70,6 +73,14 @@ def solver_settings(solver: str, eps: float) -> dict[str, Any]:
     raise ValueError(f"no settings known for solver {solver!r}")
 
 
+def qpsolvers_settings(solver: str, eps: float) -> dict[str, Any]:
+    """The settings passed through qpsolvers: :func:`solver_settings` without those its one-shot calls
+    do not take (clarabel's presolve switch is only needed for ``update``, and with it off qpsolvers'
+    infinite bound rows fail; proxsuite's one-shot ``solve`` has no ``max_iter_in``)."""
+    drop = {"presolve_enable", "max_iter_in"}
+    return {k: v for k, v in solver_settings(solver, eps).items() if k not in drop}
+
+
 def casadi_options(plugin: str, eps: float) -> dict[str, Any]:
     """Options of casadi's ``conic`` plugin ``plugin`` for tolerance ``eps``."""
     base: dict[str, Any] = {"error_on_fail": False}
@@ -77,7 +88,7 @@ def casadi_options(plugin: str, eps: float) -> dict[str, Any]:
         return base | {"printLevel": "none", "terminationTolerance": max(eps, 1e-14)}
     if plugin == "osqp":
         return base | {"osqp": {"eps_abs": eps, "eps_rel": 0.0, "polish": True, "verbose": False}}
-    if plugin == "proxqp":
+    if plugin == "proxqp":  # (casadi's interface takes no max_iter_in)
         return base | {"proxqp": {"eps_abs": eps, "eps_rel": 0.0, "max_iter": MAX_ITER_PROXQP}}
     if plugin == "daqp":
         return base | {"daqp": {"primal_tol": eps}}

@@ -17,7 +17,7 @@ import numpy as np
 
 from qproll.bench_solvers.backends.base import Backend, RawSolution, csc_pattern, union_pattern
 from qproll.bench_solvers.qpset import QPSet
-from qproll.bench_solvers.settings import casadi_options, solver_settings
+from qproll.bench_solvers.settings import casadi_options, qpsolvers_settings
 
 __all__ = ["CasadiBackend", "QpsolversBackend"]
 
@@ -53,8 +53,7 @@ class QpsolversBackend(Backend):
             )
         self._qpsolvers = qpsolvers
         self.solver = solver  # type: ignore[misc]  # one class serves every qpsolvers name
-        # presolve off is only needed for clarabel's update(); with it, qpsolvers' infinite bound rows fail
-        self._s = {k: v for k, v in solver_settings(solver, eps).items() if k != "presolve_enable"}
+        self._s = qpsolvers_settings(solver, eps)
         self.problems = [qps.to_problem(k) for k in range(len(qps))]
         self.up = [np.isfinite(u) for u in qps.u]
         self.lo = [np.isfinite(l) for l in qps.l]
