@@ -270,13 +270,21 @@ def cmd_run(args: argparse.Namespace) -> int:
     task = _apply_overrides(load_task(args.task), args)
     check_task(task)
     out_dir = Path(args.out) if args.out else default_run_dir(task)
+
+    def stage(text: str) -> None:
+        if not args.quiet:
+            print(f"{task.name}: {text}", file=sys.stderr, flush=True)
+
+    stage(f"building the {task.plant.kind} plant")
     plant = _make_plant(task)
     try:
         configure = getattr(plant, "configure", None)
         if configure is not None:
             configure()  # a hardware plant learns its joint names from the hand
         # Everything slow is built before the reset: on hardware the hand is live from the reset on.
+        stage(f"building the {task.controller.kind} controller")
         controller = _make_controller(task, plant.joint_names)
+        stage(f"settling the initial grasp ({task.initial_grasp.settle_s:g} s)")
         obs = plant.reset(seed=task.plant.seed)
         if args.record_qp:
             record = getattr(controller, "record_qp", None)
