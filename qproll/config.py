@@ -815,24 +815,22 @@ def solver_installed(name: str) -> bool:
 
 
 def object_sdf(shape: Any, c_o: np.ndarray) -> float:
-    """Signed distance [m] from the point ``c_o`` (object frame) to the object's surface, > 0 outside.
+    """Signed distance [m] from the point ``c_o`` (object frame) to the object's surface, > 0 outside:
+    :meth:`qproll.surfaces.Surface.gap` for cylinders (lateral surface), spheres and ellipsoids, the
+    rounded-box distance for boxes."""
+    from qproll.surfaces import Cylinder, Ellipsoid, Sphere
 
-    Exact for cylinders (lateral surface, infinite), spheres and rounded boxes; for ellipsoids the distance
-    to the closest point (qproll.surfaces).
-    """
-    if isinstance(shape, CylinderShape):
-        return math.hypot(c_o[0], c_o[1]) - shape.radius_m
-    if isinstance(shape, SphereShape):
-        return float(np.linalg.norm(c_o)) - shape.radius_m
     if isinstance(shape, BoxShape):
         e = shape.edge_radius_m
         d = np.abs(c_o) - (np.array(shape.half_sizes_m) - e)
         return float(np.linalg.norm(np.maximum(d, 0.0)) + min(d.max(), 0.0)) - e
-    from qproll.surfaces import Ellipsoid
-
-    q = Ellipsoid(np.array(shape.semi_axes_m)).closest_point(c_o)
-    inside = float(np.sum((c_o / np.array(shape.semi_axes_m)) ** 2)) < 1.0
-    return -float(np.linalg.norm(c_o - q)) if inside else float(np.linalg.norm(c_o - q))
+    if isinstance(shape, CylinderShape):
+        surface = Cylinder(shape.radius_m)
+    elif isinstance(shape, SphereShape):
+        surface = Sphere(shape.radius_m)
+    else:
+        surface = Ellipsoid(np.array(shape.semi_axes_m))
+    return surface.gap(np.asarray(c_o, dtype=float), 0.0)
 
 
 def contact_target(shape: Any, contact: GraspContactConfig) -> tuple[np.ndarray, np.ndarray]:
