@@ -7,11 +7,20 @@ import copy
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
+from pydantic import TypeAdapter
 
 from qproll.cli import main
-from qproll.config import load_task
+from qproll.config import (
+    GraspContactConfig,
+    Shape,
+    check_initial_grasp,
+    contact_target,
+    load_task,
+    object_sdf,
+)
 
 REPO = Path(__file__).parents[2]
 SHIPPED = sorted((REPO / "problems").glob("*.yaml"))
@@ -146,8 +155,6 @@ def test_missing_task_file(tmp_path, capsys):
 
 
 def test_initial_grasp_given_as_joint_angles(tmp_path, capsys):
-    from qproll.config import check_initial_grasp
-
     q = check_initial_grasp(load_task(BASE))  # the angles that reach the contact targets
     data = _base()
     path = tmp_path / "angles.yaml"
@@ -166,3 +173,31 @@ def test_initial_grasp_given_as_joint_angles(tmp_path, capsys):
     beyond[2] = 9.0
     rc, err = validate(beyond)
     assert rc == 2 and "initial_grasp.joint_angles_rad[2]" in err and "outside its limits" in err
+
+
+@pytest.mark.parametrize(
+    "shape",
+    [
+        {"type": "cylinder", "radius_m": 0.03, "half_length_m": 0.04},
+        {"type": "sphere", "radius_m": 0.03},
+        {"type": "ellipsoid", "semi_axes_m": [0.05, 0.04, 0.03]},
+        {"type": "box", "half_sizes_m": [0.03, 0.02, 0.025], "edge_radius_m": 0.004},
+    ],
+    ids=lambda s: s["type"],
+)
+def test_contact_targets_lie_on_the_surface(shape):
+    """The initial-contact point is on the surface (signed distance 0) and its normal points outward."""
+    s = TypeAdapter(Shape).validate_python(shape)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        d = rng.normal(size=3)
+        if shape["type"] == "box":  # a face centre region, away from the rounded edges
+            k = int(np.argmax(np.abs(d)))
+            d = np.eye(3)[k] * np.sign(d[k]) + 0.1 * rng.normal(size=3)
+        c = GraspContactConfig(
+            finger="f", azimuth_rad=float(rng.uniform(0, 6.3)), height_m=0.01, direction=list(d)
+        )
+        p, n = contact_target(s, c)
+        assert abs(object_sdf(s, p)) < 1e-9
+        assert abs(np.linalg.norm(n) - 1.0) < 1e-12
+        assert object_sdf(s, p + 1e-4 * n) == pytest.approx(1e-4, rel=1e-3)
