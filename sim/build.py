@@ -5,8 +5,8 @@ The hand file (task.hand.model_file) holds only the hand; this module adds, with
 * per finger, a fingertip body ``<finger>_tip`` under the anchor body at the flexure rest frame T_af0,
   with 3 slide + 3 hinge joints (zero = rest), the dome (a sphere of the fingertip radius) and the
   flexure damping D = damping_s·K as joint damping (diagonal K) or fixed tendons along K's
-  eigenvectors (coupled K), implicitly integrated. The flexure
-  *stiffness* is not a MuJoCo spring: :mod:`sim.flexure` applies the exact law each step.
+  eigenvectors (coupled K), implicitly integrated. The flexure *stiffness* is not a MuJoCo spring:
+  :mod:`sim.flexure` applies the exact law each step.
 * the object (cylinder, sphere, ellipsoid, or box with rounded edges) with its environment joint:
   ``hinge`` (axial support), ``screw`` (hinge and slide coupled by a joint equality, hinge = slide/pitch),
   ``prismatic`` or ``free``.

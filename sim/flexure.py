@@ -44,8 +44,9 @@ __all__ = [
     "make_flexure_backend",
 ]
 
-# Series of coefficients that cancel at θ = 0 are used below this angle [rad]; 10 terms make the
-# truncation error < 1e-25 there, and the closed forms above it lose < 1e-15 to cancellation.
+# In the casadi expression, series of coefficients that cancel at θ = 0 are used below this angle [rad];
+# 10 terms make the truncation error < 1e-25 there, and the closed forms above it lose < 1e-15 to
+# cancellation. (The numpy version branches differently, see NumpyFlexure.__call__.)
 _SERIES_BELOW = 0.5
 _N_TERMS = 10
 # θ/sinθ = 1/f₁ with f₁ = Σ (−1)ᵏ θ²ᵏ/(2k+1)!
