@@ -457,8 +457,9 @@ class QPController(_Base):
         dtheta = x[:nq].copy()
         self.problem.last_qp = solved_qp
         self.problem.x_prev[:] = dtheta
-        xp = x[: self.sizes.nx] if use_full else self.problem.predict(dtheta)
-        self._predictions(info, xp, dtheta, solved_qp if not use_full else None)
+        s = self.sizes
+        obj = x[s.zeta.start : s.zeta.start + 6] if use_full else self.problem.predict_object(dtheta)
+        self._predictions(info, obj, dtheta if not use_full else x, solved_qp if not use_full else None)
         self._V_pred[:] = info.V_o_pred
         return self._command(obs, dtheta, info, t_start)
 
@@ -476,15 +477,16 @@ class QPController(_Base):
             )
         return self._full_backend, self._full_elastic[0], self._full_elastic[1]
 
-    def _predictions(self, info: TickInfo, x: np.ndarray, dtheta: np.ndarray, qp: QPData | None) -> None:
-        """Predicted V_o and the per-finger margins at t + Δt, from the limit rows at the solution."""
+    def _predictions(self, info: TickInfo, obj: np.ndarray, x: np.ndarray, qp: QPData | None) -> None:
+        """Predicted V_o = Sζ (``obj`` = (ζ, λ̇)) and the per-finger margins at t + Δt, from the limit
+        rows at the solution ``x`` (θ̇ of the condensed QP, or the full form's x)."""
         s, P, prob = self.sizes, self.problem.P, self.problem
-        info.V_o_pred = P.S @ x[s.zeta]
+        info.V_o_pred = P.S @ obj[: s.k]
         if qp is not None:
             hard = prob.hard
-            Cx, l, u = hard.C @ dtheta, hard.l, hard.u
+            Cx, l, u = hard.C @ x, hard.l, hard.u
         else:  # full form: evaluate the rows on x
-            Cx, l, u = prob.full_qp.C @ x, prob.full_qp.l, prob.full_qp.u
+            Cx, l, u = prob.full_qp.C @ x[: s.nx], prob.full_qp.l, prob.full_qp.u
         fr, nr, cr = self._rows_friction, self._rows_normal, self._rows_cap
         info.friction_margin = (u[fr] - Cx[fr]).reshape(s.n, s.facets).min(axis=1)
         info.normal_force_n = P.fn_bounds[0] - l[nr] + Cx[nr]

@@ -3,9 +3,9 @@
 and called through casadi's zero-copy buffer interface.
 
 The one input is the parameter vector ``P.flat`` (its raw and task fields; the physics fields are
-computed inside). The outputs are written straight into the hard QP's arrays and the condensation map:
+computed inside); the task's constant fields (:data:`CONSTANT_FIELDS`) are built in and keyed. The outputs are written straight into the hard QP's arrays and the condensation map:
 
-    H (n_q×n_q), g, Cᵀ (n_q×m, i.e. C row-major), l, u, Mmapᵀ (i.e. Mmap row-major), m₀, L (6×6), V_o*,
+    H (n_q×n_q), g, Cᵀ (n_q×m, i.e. C row-major), l, u, the object rows (ζ, λ̇) of Mmap and m₀, L (6×6), V_o*,
     lb, ub (joint bounds I3) and the number of joints whose acceleration band gave way
 
 The artefact is built on first use into ``$QPROLL_CACHE`` (default ``$XDG_CACHE_HOME/qproll`` or
@@ -34,7 +34,7 @@ from qproll.qp.params import ParamLayout, Params
 __all__ = ["CompiledAssembler", "build_function", "cache_dir", "make_assembler"]
 
 _SOURCES = (assembly, limits, physics_sx, rows, tasks, sys.modules[__name__])
-_CFLAGS = ("-O3", "-fPIC", "-shared")
+_CFLAGS = ("-O2", "-fPIC", "-shared")
 
 
 def cache_dir() -> Path:
@@ -46,9 +46,17 @@ def cache_dir() -> Path:
     return Path(base) / "qproll"
 
 
+# Fields that are constants of the task (hand, flexures, environment joint): their values are built into
+# the generated code, so the compiler folds their zeros and ones (a diagonal stiffness, a rest frame
+# rotated by π, S = I₆ for a free object). Weights, gains and limits stay run-time parameters.
+CONSTANT_FIELDS = ("S", "N", "K_spr", "T_af0", "radius", "axis_f", "surf", "com_o")
+
+
 def _key(problem) -> str:
     h = hashlib.sha256()
     h.update(f"{problem.sizes!r};{ca.__version__};{_CFLAGS}".encode())
+    for name in CONSTANT_FIELDS:
+        h.update(np.ascontiguousarray(getattr(problem.P, name)).tobytes())
     h.update(",".join(f"{t.__class__.__name__}" for t in problem.tasks).encode())
     h.update(",".join(f"{lim.__class__.__name__}" for lim in problem.limits).encode())
     for mod in _SOURCES:
@@ -60,10 +68,28 @@ def build_function(problem) -> ca.Function:
     """The symbolic assembly as a casadi Function of P.flat (see the module docstring)."""
     layout: ParamLayout = problem.param_layout
     sym, P = layout.symbolic()
+    for name in CONSTANT_FIELDS:
+        getattr(P, name)[...] = getattr(problem.P, name)
     L = physics_sx.fill_physics(P)
     H, g, C, l, u = assembly.condensed(P, problem.tasks, problem.limits)
     lb, ub, conflicts = physics_sx.joint_bounds(P)
-    outs = [H, g, C.T, l, u, P.Mmap.T, P.m0, L, P.V_des, lb, ub, np.array([conflicts], dtype=object)]
+    # only the object rows (ζ, λ̇) of the condensation map leave the function: the other rows are used
+    # inside it only, and leaving them out lets casadi drop what no output needs
+    obj = _object_rows(problem.sizes)
+    outs = [
+        H,
+        g,
+        C.T,
+        l,
+        u,
+        P.Mmap[obj].T,
+        P.m0[obj],
+        L,
+        P.V_des,
+        lb,
+        ub,
+        np.array([conflicts], dtype=object),
+    ]
     sx = [ca.densify(physics_sx.to_sx_matrix(o[:, None] if o.ndim == 1 else o)) for o in outs]
     return ca.Function(
         "qproll_assembly",
@@ -72,6 +98,11 @@ def build_function(problem) -> ca.Function:
         ["p"],
         ["H", "g", "Ct", "l", "u", "Mt", "m0", "L", "V_des", "lb", "ub", "conflicts"],
     )
+
+
+def _object_rows(sizes) -> slice:
+    """Rows of x holding (ζ, λ̇), contiguous."""
+    return slice(sizes.zeta.start, sizes.zeta.start + 6)
 
 
 def _compiler() -> str | None:
@@ -142,7 +173,8 @@ class CompiledAssembler:
         self.V_des = np.zeros(6)
         self.conflicts = np.zeros(1)
         # C and Mmap are row-major, which is the column-major layout of their transposes
-        self._outs = [hard.H, hard.g, hard.C, hard.l, hard.u, P.Mmap, P.m0, self._L, self.V_des]
+        obj = _object_rows(problem.sizes)
+        self._outs = [hard.H, hard.g, hard.C, hard.l, hard.u, P.Mmap[obj], P.m0[obj], self._L, self.V_des]
         self._outs += [hard.lb, hard.ub, self.conflicts]
         self._buf, self._eval = self.fn.buffer()
         self._buf.set_arg(0, memoryview(P.flat))

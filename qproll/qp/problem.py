@@ -114,6 +114,7 @@ class QPProblem:
         self.acceleration_ok = True
         self.last_qp: QPData = self.hard  # the QP solved at the last tick (hard, elastic or full)
         self.x_prev = np.full(nq, np.nan)  # its solution's joint rates (NaN until a tick succeeded)
+        self._last_compiled = False
 
     def set_joint_limits(self, q_min: np.ndarray, q_max: np.ndarray) -> None:
         """Change the joint position limits [rad] (both assemblies)."""
@@ -133,6 +134,7 @@ class QPProblem:
         is unused; the numpy reference needs the mechanics' ``system`` and P's physics fields.
         """
         asm = self.reference_assembler if reference else self.assembler
+        self._last_compiled = asm.computes_physics
         if not asm.computes_physics:
             if system is None:
                 raise ValueError("the numpy assembly needs the rate system")
@@ -157,8 +159,20 @@ class QPProblem:
         q.ub[: self.sizes.nq] = self.hard.ub
         return q
 
+    def predict_object(self, dtheta: np.ndarray) -> np.ndarray:
+        """(ζ, λ̇) = M θ̇ + m₀ restricted to the object rows (available on both assembly paths)."""
+        s = self.sizes
+        rows = slice(s.zeta.start, s.zeta.start + 6)
+        return self.P.Mmap[rows] @ dtheta + self.P.m0[rows]
+
     def predict(self, dtheta: np.ndarray) -> np.ndarray:
-        """x = M θ̇ + m₀: every physics rate implied by the joint rates (a view, overwritten next call)."""
+        """x = M θ̇ + m₀: every physics rate implied by the joint rates (a view, overwritten next call).
+
+        Only after the numpy assembly: the compiled assembly keeps M's other rows to itself.
+        """
+        if self.assembler.computes_physics and self.assembler is not self.reference_assembler:
+            if self._last_compiled:
+                raise RuntimeError("predict() needs the numpy assembly; use predict_object()")
         np.matmul(self.P.Mmap, dtheta, out=self.x_pred)
         self.x_pred += self.P.m0
         return self.x_pred

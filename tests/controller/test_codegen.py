@@ -74,8 +74,9 @@ def test_compiled_and_numpy_assembly_agree_on_random_states(compiled_controller,
         out = prob.assemble(None, c.kin.q, c.dq_cmd)
         for k in ("H", "g", "C", "l", "u", "lb", "ub"):
             worst[k] = max(worst.get(k, 0.0), _rel(getattr(ref, k), getattr(out, k)))
-        worst["Mmap"] = max(worst.get("Mmap", 0.0), _rel(M_ref, P.Mmap))
-        worst["m0"] = max(worst.get("m0", 0.0), np.abs(m0_ref - P.m0).max())
+        obj = slice(c.sizes.zeta.start, c.sizes.zeta.start + 6)  # what the compiled map exposes
+        worst["Mmap"] = max(worst.get("Mmap", 0.0), _rel(M_ref[obj], P.Mmap[obj]))
+        worst["m0"] = max(worst.get("m0", 0.0), np.abs(m0_ref[obj] - P.m0[obj]).max())
         worst["V_des"] = max(worst.get("V_des", 0.0), _rel(V_ref, prob.assembler.V_des))
         # the compiled σ check sees the same (non-)singularity: L is invertible iff Ω is
         assert np.linalg.svd(prob.assembler.L, compute_uv=False)[-1] > 0.0
