@@ -442,6 +442,16 @@ def cmd_bench_solvers(args: argparse.Namespace) -> int:
     return EXIT_OK if rc is None else int(rc)
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    """Forwards to ``qproll.compare.main`` (every option after ``compare`` is its own)."""
+    compare_main = _backend("qproll.compare", "main", "qproll compare")
+    try:
+        rc = compare_main(list(args.rest))
+    except SystemExit as e:  # its argument parser's --help or usage error
+        return EXIT_OK if e.code is None else int(e.code) if isinstance(e.code, int) else EXIT_INPUT
+    return EXIT_OK if rc is None else int(rc)
+
+
 def cmd_emulate(args: argparse.Namespace) -> int:
     """Serves the task's simulated hand (``sim.plant.SimPlant``) behind the wire protocol where
     ``plant.hardware`` says the hand is (``hardware.emulator``); stops when idle for ``--idle-exit``
@@ -458,6 +468,10 @@ def cmd_emulate(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------------------------------
 # parser and entry point
+
+
+# Commands whose options belong to their back end (see main()).
+_FORWARDED = (("bench", "solvers"), ("compare",))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -519,6 +533,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bq.set_defaults(func=cmd_bench_solvers)
 
+    c = sub.add_parser(
+        "compare",
+        help="compare controllers on stress scenarios (simulation)",
+        description="qproll.compare: TASK.yaml [--controllers a,b] [--seeds N] [--scenarios x,y] ... "
+        "(the options are its own; qproll compare --help lists them).",
+        add_help=False,
+    )
+    c.set_defaults(func=cmd_compare)
+
     e = sub.add_parser("emulate", help="serve the hand protocol from a simulated hand")
     e.add_argument("task", metavar="TASK.yaml")
     e.add_argument(
@@ -535,15 +558,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``qproll`` console script; returns the exit code."""
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
-    # ``bench solvers`` forwards everything after it to the solver benchmark's own parser.
+    # Forwarded commands hand everything after them to their back end's own parser.
     rest: list[str] = []
-    for i in range(len(argv) - 1):
-        if argv[i] == "bench" and argv[i + 1] == "solvers":
-            argv, rest = argv[: i + 2], argv[i + 2 :]
+    j = next((i for i, a in enumerate(argv) if not a.startswith("-")), len(argv))
+    for prefix in _FORWARDED:
+        if tuple(argv[j : j + len(prefix)]) == prefix:
+            argv, rest = argv[: j + len(prefix)], argv[j + len(prefix) :]
             break
     args = parser.parse_args(argv)
-    if rest or getattr(args, "bench", None) == "solvers":
-        args.rest = rest
+    args.rest = rest
     try:
         return int(args.func(args))
     except (QprollError, FileNotFoundError) as e:

@@ -112,3 +112,10 @@ def test_ctrl_c_on_a_real_run_writes_the_folder(tmp_path):
     assert s["end_reason"] == "interrupted" and 0 < s["ticks"] < 3500
     with np.load(out / "log.npz") as z:
         assert z["t_s"].shape == (s["ticks"],)
+
+
+def test_compare_is_forwarded(capsys):
+    assert main(["compare", "--help"]) == 0
+    assert "--controllers" in capsys.readouterr().out
+    assert main(["compare"]) == 2  # its own parser: the task is required
+    assert "required" in capsys.readouterr().err
