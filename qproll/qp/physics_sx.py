@@ -29,6 +29,8 @@ __all__ = ["fill_physics"]
 
 _N_SERIES = 11
 _F1 = [(-1.0) ** k / math.factorial(2 * k + 1) for k in range(_N_SERIES)]  # sinθ/θ
+_F2 = [(-1.0) ** k / math.factorial(2 * k + 2) for k in range(_N_SERIES)]  # (1 − cosθ)/θ²
+_F3 = [(-1.0) ** k / math.factorial(2 * k + 3) for k in range(_N_SERIES)]  # (θ − sinθ)/θ³
 # (1 − (θ/2)cot(θ/2))/θ² (the [ω]² coefficient of J_l⁻¹ on SO(3)), Bernoulli numbers B_2 … B_20
 _BERNOULLI = [
     1 / 6,
@@ -43,10 +45,8 @@ _BERNOULLI = [
     -174611 / 330,
 ]
 _E = [-((-1.0) ** n) * b / math.factorial(2 * n) for n, b in enumerate(_BERNOULLI, start=1)]
-# J_l⁻¹(X) = Σ_k B_k ad_X^k / k! on SE(3): B_0 = 1, B_1 = −½, odd k > 1 vanish
-_JINV = [(0, 1.0), (1, -0.5)] + [
-    (2 * n, b / math.factorial(2 * n)) for n, b in enumerate(_BERNOULLI, start=1)
-]
+_F4 = [(-1.0) ** k / math.factorial(2 * k + 4) for k in range(_N_SERIES)]  # (θ²/2 + cosθ − 1)/θ⁴
+_F5 = [(-1.0) ** k / math.factorial(2 * k + 5) for k in range(_N_SERIES)]  # (sinθ − θ + θ³/6)/θ⁵
 
 
 def _series(coef: list[float], t2):
@@ -65,10 +65,6 @@ def _eye(n: int) -> np.ndarray:
 
 def _vee(S: np.ndarray) -> np.ndarray:
     return 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]], dtype=object)
-
-
-_F2 = [(-1.0) ** k / math.factorial(2 * k + 2) for k in range(_N_SERIES)]  # (1 − cosθ)/θ²
-_F3 = [(-1.0) ** k / math.factorial(2 * k + 3) for k in range(_N_SERIES)]  # (θ − sinθ)/θ³
 
 
 def exp_se3(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -106,26 +102,26 @@ def log_se3(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.concatenate([w, Jinv @ t])
 
 
-def _ad(X: np.ndarray) -> np.ndarray:
-    A = np.zeros((6, 6), dtype=object)
-    w = skew(X[:3])
-    A[:3, :3] = w
-    A[3:, 3:] = w
-    A[3:, :3] = skew(X[3:])
-    return A
-
-
 def left_jacobian_inv(X: np.ndarray) -> np.ndarray:
-    """J_l(X)⁻¹ = Σ B_k ad_X^k / k! (Bernoulli series, radius of convergence ‖ω‖ < 2π)."""
-    A = _ad(X)
-    out = _eye(6)
-    power = _eye(6)
-    k_prev = 0
-    for k, c in _JINV[1:]:
-        while k_prev < k:
-            power = power @ A
-            k_prev += 1
-        out = out + c * power
+    """J_l(X)⁻¹ = [[J⁻¹, 0], [−J⁻¹QJ⁻¹, J⁻¹]] (mechanics.md §1.1; the closed forms of
+    :func:`qproll.lie.left_jacobian_se3_inv` with their coefficients as series in θ²)."""
+    w, v = X[:3], X[3:]
+    t2 = w @ w
+    W, Vs = skew(w), skew(v)
+    WV, VW, WW = W @ Vs, Vs @ W, W @ W
+    WVW = WV @ W
+    f3, f4, f5 = _series(_F3, t2), _series(_F4, t2), _series(_F5, t2)
+    Q = (
+        0.5 * Vs
+        + f3 * (WV + VW + WVW)
+        + f4 * (WW @ Vs + VW @ W - 3.0 * WVW)
+        + (0.5 * (f4 - 3.0 * f5)) * (WVW @ W + WW @ VW)
+    )
+    Ji = _eye(3) - 0.5 * W + _series(_E, t2) * WW
+    out = np.zeros((6, 6), dtype=object)
+    out[:3, :3] = Ji
+    out[3:, 3:] = Ji
+    out[3:, :3] = -(Ji @ Q @ Ji)
     return out
 
 
