@@ -200,10 +200,11 @@ def record_full_form(spec: SetSpec, warmup: int = 25) -> QPSet:
         ctl.reset(obs)
         full = ctl.problem.full_qp
         rec = QPSetRecorder(
-            Path(tmp) / "unused.npz",
+            Path(spec.name),  # never written: the caller cuts and saves the window
             names_from_blocks(full.layout.variables),
             eq_names=names_from_blocks(full.layout.eq_rows),
             ineq_names=tuple(ctl.problem.row_names),
+            meta={"source": "qproll.controller full-form backend (formulation='full')"},
         )
         last_x: list[np.ndarray | None] = [None]
         t_now = [0.0]

@@ -110,33 +110,37 @@ def environment() -> dict[str, str]:
 
 
 def headline(summaries: Sequence[Summary], set_name: str) -> list[dict[str, Any]]:
-    """Per level: the fastest path × mode (by shifted geometric mean) among those with success rate ≥
-    :data:`SUCCESS_FOR_HEADLINE` on ``set_name``, the runner-up, and the ratio between them."""
+    """Per level and mode: the fastest path (by shifted geometric mean) among those with success rate ≥
+    :data:`SUCCESS_FOR_HEADLINE` on ``set_name``, the fastest path of another solver in that mode, and
+    the ratio between them."""
     out = []
     levels = sorted({s.setting for s in summaries if s.set == set_name}, key=lambda n: -_eps_of(summaries, n))
+    modes = [m for m in ("cold", "warm", "fixed") if any(s.mode == m for s in summaries)]
     for lv in levels:
-        ok = sorted(
-            (
-                s
-                for s in summaries
-                if s.set == set_name and s.setting == lv and s.success_rate >= SUCCESS_FOR_HEADLINE
-            ),
-            key=lambda s: s.sgm_us,
-        )
-        if not ok:
-            out.append({"setting": lv, "best": None})
-            continue
-        best = ok[0]
-        other = next((s for s in ok[1:] if s.solver != best.solver), None)
-        out.append(
-            {
-                "setting": lv,
-                "eps": best.eps,
-                "best": best,
-                "runner_up": other,
-                "ratio": other.sgm_us / best.sgm_us if other else np.nan,
-            }
-        )
+        for mode in modes:
+            ok = sorted(
+                (
+                    s
+                    for s in summaries
+                    if s.set == set_name
+                    and s.setting == lv
+                    and s.mode == mode
+                    and s.success_rate >= SUCCESS_FOR_HEADLINE
+                ),
+                key=lambda s: s.sgm_us,
+            )
+            best = ok[0] if ok else None
+            other = next((s for s in ok[1:] if best and s.solver != best.solver), None)
+            out.append(
+                {
+                    "setting": lv,
+                    "eps": _eps_of(summaries, lv),
+                    "mode": mode,
+                    "best": best,
+                    "runner_up": other,
+                    "ratio": other.sgm_us / best.sgm_us if (best and other) else np.nan,
+                }
+            )
     return out
 
 
@@ -275,23 +279,23 @@ def write_report(
     lines += [f"## Headline: {headline_set}", ""]
     hl = headline(summaries, headline_set)
     lines += [
-        "| level | fastest path × mode | median / p99 µs | sgm µs | next other solver | its sgm µs | ratio | θ̇ err max of fastest |",
-        "|---|---|---|---:|---|---:|---:|---:|",
+        "| level | mode | fastest path | success | median / p99 µs | sgm µs | θ̇ err max | fastest other solver | its sgm µs | ratio |",
+        "|---|---|---|---:|---|---:|---:|---|---:|---:|",
     ]
     for h in hl:
-        b = h["best"]
+        b, o = h["best"], h["runner_up"]
+        head = f"| {h['setting']} (ε={h['eps']:g}) | {h['mode']} "
         if b is None:
             lines.append(
-                f"| {h['setting']} | no path reached {100 * SUCCESS_FOR_HEADLINE:.0f}% success | | | | | | |"
+                head + f"| no path reached {100 * SUCCESS_FOR_HEADLINE:.0f}% success | | | | | | | |"
             )
             continue
-        o = h["runner_up"]
-        lines.append(
-            f"| {h['setting']} (ε={h['eps']:g}) | {b.label} {b.mode} | {b.median_us:.1f} / {b.p99_us:.1f} | {b.sgm_us:.1f} | "
-            f"{(o.label + ' ' + o.mode) if o else '–'} | {o.sgm_us:.1f} | {h['ratio']:.2f}× | {_fmt_err(b.joint_rate_err_max)} |"
-            if o
-            else f"| {h['setting']} (ε={h['eps']:g}) | {b.label} {b.mode} | {b.median_us:.1f} / {b.p99_us:.1f} | {b.sgm_us:.1f} | – | – | – | {_fmt_err(b.joint_rate_err_max)} |"
+        row = (
+            head + f"| **{b.label}** | {100 * b.success_rate:.1f}% | {b.median_us:.1f} / {b.p99_us:.1f} | "
+            f"{b.sgm_us:.1f} | {_fmt_err(b.joint_rate_err_max)} | "
         )
+        row += f"{o.label} | {o.sgm_us:.1f} | {h['ratio']:.2f}× |" if o else "– | – | – |"
+        lines.append(row)
     if baseline:
         lines += [
             "",

@@ -37,7 +37,10 @@ LEVELS: dict[str, Level] = {
 def solver_settings(solver: str, eps: float) -> dict[str, Any]:
     """Settings of ``solver`` (daqp, proxqp, osqp, piqp, clarabel, quadprog) for tolerance ``eps``."""
     if solver == "daqp":
-        return {"primal_tol": eps}  # dual_tol stays at its default 1e-12 (sign test of multipliers)
+        # eq_reduction forced on: with the default (automatic) a Model set up on the full form (singular
+        # Hessian, equality rows) fell back to proximal iterations and stopped ~1e-2 rad/s off, where
+        # daqp.solve on the same data is exact. dual_tol stays at its default 1e-12.
+        return {"primal_tol": eps, "eq_reduction": 1}
     if solver == "proxqp":
         return {
             "max_iter": MAX_ITER_PROXQP,
