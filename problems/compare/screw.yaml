@@ -60,3 +60,42 @@ scenarios:
       plant.sim.tactile.deflection_noise_rad: 0.0006
       plant.sim.tactile.deflection_noise_m: 1.5e-5
       plant.sim.tactile.dropout_probability: 0.05
+
+  # The shipped wrench goal, +1 N along +z (the axis), asks the object to push its environment outward:
+  # the fingers lift the knob against the thread (≈ 1.8 N through friction, gravity included) while the
+  # description says "pressing it axially into the thread". These scenarios flip its sign, −1 N (gravity
+  # alone gives −0.785 N), to separate what the goal's sign costs from what the controller does.
+  - name: press_in
+    description: wrench goal −1 N (press into the thread) instead of +1 N
+    overrides:
+      motion.wrench.target_n: -1.0
+
+  - name: press_in_slippery_known
+    description: wrench goal −1 N; plant friction 0.3 and the controller told so
+    overrides:
+      motion.wrench.target_n: -1.0
+      object.friction: 0.3
+      hand.fingers[*].fingertip.friction: 0.3
+      controller.friction.mu: 0.3
+
+  - name: press_in_light_grip
+    description: wrench goal −1 N; 0.5 N grip
+    overrides:
+      motion.wrench.target_n: -1.0
+      initial_grasp.grip_force_n: 0.5
+      controller.normal_force.target_n: 0.5
+
+  - name: press_in_poor_sensing
+    description: wrench goal −1 N; sensing as in poor_sensing
+    overrides:
+      motion.wrench.target_n: -1.0
+      plant.sim.vision.rate_hz: 15.0
+      plant.sim.vision.latency_s: 0.1
+      plant.sim.vision.rotation_noise_rad: 0.01
+      plant.sim.vision.position_noise_m: 0.001
+      plant.sim.tactile.rate_hz: 30.0
+      plant.sim.tactile.latency_s: 0.03
+      plant.sim.tactile.location_noise_rad: 0.03
+      plant.sim.tactile.deflection_noise_rad: 0.0006
+      plant.sim.tactile.deflection_noise_m: 1.5e-5
+      plant.sim.tactile.dropout_probability: 0.05
