@@ -293,5 +293,6 @@ def profile_markdown(task_path: str | Path, ticks: int = 600) -> tuple[str, dict
         "baseline_step_p99_us": float(np.percentile(base.step_us, 99)),
         "baseline_inversion_us": med(base.phases_us.get("solve")),
         "solver": qp.solver,
+        "task": qp.task,
     }
     return "\n".join(lines), figures

@@ -264,7 +264,7 @@ def write_report(
     lines += [
         "## Problem sets",
         "",
-        "| set | ticks judged | n | m_eq | m_in | infeasible | uncertified ref | source |",
+        "| set | ticks judged | n | m_eq | m_in | infeasible | uncertified ref | what |",
         "|---|---:|---:|---:|---:|---:|---:|---|",
     ]
     for qps in sets:
@@ -273,7 +273,7 @@ def write_report(
         inf = len({r.tick for r in sub if r.ref_status == "infeasible" and r.mode != "fixed"})
         unc = len({r.tick for r in sub if r.ref_status == "uncertified" and r.mode != "fixed"})
         lines.append(
-            f"| {qps.name} | {len(ticks)} | {qps.n} | {qps.n_eq} | {qps.n_in} | {inf} | {unc} | {qps.meta.get('source', '')} |"
+            f"| {qps.name} | {len(ticks)} | {qps.n} | {qps.n_eq} | {qps.n_in} | {inf} | {unc} | {qps.meta.get('description', qps.meta.get('source', ''))} |"
         )
     lines += [""]
     lines += [f"## Headline: {headline_set}", ""]
@@ -299,7 +299,7 @@ def write_report(
     if baseline:
         lines += [
             "",
-            f'Per control tick in closed loop ({headline_set.split("_")[0]} task, section "Tick profile"): the QP '
+            f'Per control tick in closed loop ({baseline.get("task", headline_set)}, section "Tick profile"): the QP '
             f"controller's step takes {baseline['qp_step_us']:.0f} µs median ({baseline['qp_step_p99_us']:.0f} µs p99), "
             f"of which {baseline['qp_solver_us']:.0f} µs are the solver ({baseline['solver']}: update + solve); the "
             f"Ω-inversion baseline's step takes {baseline['baseline_step_us']:.0f} µs median "

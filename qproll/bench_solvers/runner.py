@@ -104,6 +104,16 @@ def _judge(qps: QPSet, k: int, ref: Reference, sol: RawSolution, eps: float) -> 
     }
 
 
+def _try_setup(b: Backend) -> None:
+    """The persistent setup on tick 0 (not timed). If the solver refuses tick 0 (e.g. quadprog on a
+    singular Hessian), the path still runs: its timed calls then fail tick by tick, as they would in the
+    loop, instead of the path vanishing from the results."""
+    try:
+        b.read(b.setup(0))
+    except Exception:  # the solver's own refusal; each timed call reports its own failure
+        pass
+
+
 def _time_sequence(b: Backend, mode: str, N: int, repeats: int) -> tuple[np.ndarray, list[RawSolution]]:
     """Runtimes [µs] (repeats, N) and the first repeat's solutions of ``mode`` on ticks 1 … N−1."""
     call: Callable[[int], object] = getattr(b, mode)
@@ -120,7 +130,7 @@ def _time_sequence(b: Backend, mode: str, N: int, repeats: int) -> tuple[np.ndar
                 if rep and time.perf_counter() - t_seq > REPEAT_BUDGET_S:
                     break  # a slow path is timed once: its per-tick runtimes come from fewer repeats
                 if mode != "cold":
-                    b.read(b.setup(0))
+                    _try_setup(b)
                 for k in range(1, N):
                     t0 = clock()
                     try:
@@ -133,7 +143,7 @@ def _time_sequence(b: Backend, mode: str, N: int, repeats: int) -> tuple[np.ndar
                         if mode != "cold":
                             # recover, as a controller would (not timed): a fresh object on the task-start
                             # tick; the next call hands it that tick's data as usual
-                            b.read(b.setup(0))
+                            _try_setup(b)
                     times[rep, k] = (t1 - t0) * 1e-3
                     if rep == 0:
                         sols[k] = sol
