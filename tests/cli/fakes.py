@@ -38,6 +38,13 @@ def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
     return Rotation.from_rotvec(np.asarray(axis) * angle).as_matrix()
 
 
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """A rotation R with R a = b (unit vectors, not opposite)."""
+    v, c = np.cross(a, b), float(a @ b)
+    V = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + V + V @ V / (1.0 + c)
+
+
 class FakePlant:
     """Implements qproll.plant.Plant, plus ``truth()`` (ground truth with the fields of
     sim.plant.SimTruth that the loop reads)."""
@@ -137,12 +144,17 @@ class FakePlant:
         self.seq += 1
         T_obs = tr.T_wo.copy()
         T_obs[:3, 3] += self.rng.normal(0.0, 1e-4, 3)
-        tactile = [
-            TactileReading(
-                i, self.t, self.seq, bool(tr.in_contact[i]), True, np.eye(4), tr.nu_f[i], tr.F_con_w[i]
-            )
-            for i in range(self.n)
-        ]
+        # The anchor frame is the world's orientation turned so that R_af ν = −n (the dome touches the
+        # object where its normal points), so the tactile wrench in {a} is the world force rotated.
+        tactile = []
+        for i in range(self.n):
+            T_af = np.eye(4)
+            F_a = np.zeros(6)
+            nu = np.array([0.0, 0.0, 1.0]) if not tr.in_contact[i] else tr.nu_f[i]
+            if tr.in_contact[i]:
+                T_af[:3, :3] = rotation_between(nu, -tr.contact_normal_w[i])
+                F_a[3:] = tr.F_con_w[i, 3:]  # {a} axes = world axes here; moments are not used
+            tactile.append(TactileReading(i, self.t, self.seq, bool(tr.in_contact[i]), True, T_af, nu, F_a))
         hold = (
             "fake supervisor: stale sensor"
             if self.hold_at_s is not None and self.hold_at_s <= self.t < self.hold_until_s

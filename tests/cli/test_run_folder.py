@@ -146,3 +146,39 @@ def test_resolved_task_fills_in_defaults(fake_run):
     data = yaml.safe_load((out / "task.yaml").read_text())
     assert data["controller"]["solver"]["name"] == "daqp"
     assert data["loop"]["grasp_loss_timeout_s"] > 0
+
+
+class _NoTruth:
+    """The fake plant without ground truth, as the hardware driver is seen by the loop."""
+
+    def __init__(self, plant):
+        self._p = plant
+
+    def __getattr__(self, name):
+        if name == "truth":
+            raise AttributeError(name)
+        return getattr(self._p, name)
+
+
+def test_without_ground_truth_the_log_uses_the_sensors(fake_task, fakes, tmp_path):
+    from qproll.cli import execute_run, make_reference
+
+    inner = fakes.FakePlant(fake_task)
+    plant = _NoTruth(inner)
+    obs = plant.reset()
+    ctl = fakes.FakeController(fake_task)
+    ctl.reset(obs)
+    summary, error = execute_run(
+        fake_task, plant, ctl, make_reference(fake_task, obs.object.T_wo), tmp_path / "r", plots=False
+    )
+    assert error is None
+    log = load_log(tmp_path / "r" / "log.npz")
+    # λ_N = −n_a·f_a from the tactile frames equals the plant's normal force (the fake's ripple).
+    t = log["t_s"]
+    expected = fakes.GRIP_N + fakes.FORCE_RIPPLE_N * np.sin(2.0 * np.pi * t[:, None] + np.arange(3))
+    assert np.allclose(log["normal_force_n"], expected, atol=1e-12)
+    assert np.allclose(log["tangential_force_n"], fakes.TANGENTIAL_N, atol=1e-12)
+    assert np.array_equal(log["T_wo"], log["T_wo_obs"])  # vision is the measurement
+    assert np.all(np.isnan(log["slip_m"])) and summary["max_slip_m"] is None
+    assert np.all(np.isnan(log["F_con"])) and np.all(np.isnan(log["p_o"]))
+    assert summary["grasp_maintained"] and summary["min_normal_force_n"] == pytest.approx(expected.min())
