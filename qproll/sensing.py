@@ -7,6 +7,8 @@ the latest usable object pose:
 
 * fingertip pose T_wf = T_wa T_af; contact point p = c + r R_wf ν; object normal n = −R_wf ν
   (it points into the dome); contact wrench F_con = Ad_{T_aw}ᵀ F^a (plant.py's sign and frame);
+* a tactile frame is identified by its sequence number: a frame already taken is not checked again
+  (frames come at 60 Hz, ticks at 500–1000 Hz);
 * a reading is *usable* if it is valid, not stale, finite, and (tactile) in contact with a unit ν.
   An unusable reading is replaced by the last usable one while that is younger than its maximum age;
   after that the finger counts as having lost contact, and the tick must hold. A NaN never reaches the
@@ -123,6 +125,7 @@ class GraspSensing:
         self.n_w = np.zeros((n, 3))
         self.F_w = np.zeros((n, 6))
         self._t_tactile = np.full(n, -math.inf)
+        self._seq_tactile = [None] * n
         self._t_pose = -math.inf
 
     def bind(self, T_af: np.ndarray, nu: np.ndarray, F_a: np.ndarray, T_wo: np.ndarray) -> None:
@@ -135,6 +138,7 @@ class GraspSensing:
 
     def reset(self) -> None:
         self._t_tactile[:] = -math.inf
+        self._seq_tactile = [None] * self.n
         self._t_pose = -math.inf
 
     @staticmethod
@@ -161,11 +165,14 @@ class GraspSensing:
             out.hold_reasons.append(f"{len(obs.tactile)} tactile readings for {self.n} fingers")
             return out
         for i, r in enumerate(obs.tactile):
+            if r.seq == self._seq_tactile[i] and not r.stale:
+                continue  # the frame already taken (tactile frames come at 60 Hz, ticks at 500 Hz)
             if self._tactile_usable(r):
                 self.T_af[i] = r.T_af
                 self.nu[i] = r.nu_f
                 self.F_a[i] = r.F_con_a
                 self._t_tactile[i] = r.t_capture
+                self._seq_tactile[i] = r.seq
                 continue
             age = obs.t - self._t_tactile[i]
             why = "no contact" if (r.valid and not r.stale and not r.in_contact) else "invalid or stale frame"

@@ -81,6 +81,7 @@ def test_nan_wrench_is_bridged_then_held(cylinder_start, new_controller):
     c = new_controller()
     obs = _obs_copy(obs0)
     obs.tactile[1].F_con_a = np.full(6, np.nan)
+    obs.tactile[1].seq += 1  # a new frame (a frame is identified by its sequence number)
     cmd = c.step(obs)
     assert cmd.mode is CommandMode.TRACK
     assert any("f1" in n for n in c.last_info.notes)
@@ -95,6 +96,7 @@ def test_lost_contact_and_stale_joints_hold(cylinder_start, new_controller):
     c = new_controller()
     obs = _obs_copy(obs0)
     obs.tactile[0].in_contact = False
+    obs.tactile[0].seq += 1
     obs.t += 0.1
     assert c.step(obs).mode is CommandMode.HOLD
     assert "no contact" in c.last_info.hold_reasons[0]
@@ -201,3 +203,18 @@ def test_closed_loop_tracks_the_spin_on_the_plant(cylinder_start):
     plant.close()
     assert np.arctan2(T_des[1, 0], T_des[0, 0]) > 0.05  # it did move
     assert max(errs) < 0.01  # [rad]
+
+
+def test_a_tactile_frame_is_taken_once(cylinder_start, new_controller):
+    """Frames are identified by their sequence number: the same frame is not re-read, a new one is."""
+    _, _, obs0 = cylinder_start
+    c = new_controller()
+    obs = _obs_copy(obs0)
+    c.step(obs)
+    F_before = c.sensing.F_a[0].copy()
+    obs.tactile[0].F_con_a = obs.tactile[0].F_con_a + 0.1
+    c.step(obs)
+    np.testing.assert_array_equal(c.sensing.F_a[0], F_before)
+    obs.tactile[0].seq += 1
+    c.step(obs)
+    np.testing.assert_allclose(c.sensing.F_a[0], F_before + 0.1)
