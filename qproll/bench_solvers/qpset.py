@@ -33,7 +33,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FORMAT", "QPSet", "QPSetRecorder", "load_set", "save_set"]
+__all__ = [
+    "FORMAT",
+    "QPSet",
+    "QPSetRecorder",
+    "joint_rate_indices",
+    "load_set",
+    "names_from_blocks",
+    "save_set",
+]
 
 FORMAT = "qproll.qpset/1"
 _MATRICES = ("P", "A", "C")

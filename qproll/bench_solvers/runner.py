@@ -28,7 +28,7 @@ import gc
 import time
 import warnings
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -218,8 +218,3 @@ def run_benchmark(
                             f"  {qps.name} {b.label:20s} {mode:5s} {lv.name:4s} {time.perf_counter() - t_start:6.2f} s"
                         )
     return rows
-
-
-def rows_as_dicts(rows: Iterable[TickResult]) -> list[dict]:
-    """Rows as plain dicts (for CSV writing and tests)."""
-    return [asdict(r) for r in rows]

@@ -19,7 +19,13 @@ from qproll.bench_solvers.reference import RefStatus, reference_solutions
 from qproll.bench_solvers.runner import run_benchmark
 from qproll.bench_solvers.settings import LEVELS
 
-pytestmark = pytest.mark.filterwarnings("ignore:Converted matrix", "ignore:Clarabel")
+# qpsolvers warns at each dense→sparse conversion, failed solve and osqp call; none is a result
+pytestmark = pytest.mark.filterwarnings(
+    "ignore:Converted matrix",
+    "ignore:Clarabel",
+    "ignore:OSQP exited",
+    "ignore:The default value of raise_error",
+)
 
 PATHS = [
     p
