@@ -9,8 +9,8 @@ pattern). The window is the one with the most "interesting" ticks: active rows o
 reference solution, active-set changes, relaxed ticks; among equals, the earliest. The variants make
 the limits bite: the nominal tasks keep every row inactive almost all the time.
 
-The runs are deterministic for a given plant seed, except that a solver time limit hit on a loaded
-machine can change a tick; the sets in the repository record the revision and settings that made them.
+A re-run reproduces the shipped sets to float32 rounding (not bit for bit); a solver time limit hit on a
+loaded machine could change a tick. Each set records the task, settings and window that made it.
 """
 
 from __future__ import annotations
