@@ -29,6 +29,7 @@ import yaml
 
 from qproll.bench_solvers.qpset import QPSet, load_set, save_set
 from qproll.bench_solvers.reference import RefStatus, solve_reference
+from qproll.bench_solvers.report import git_revision
 
 __all__ = ["SETS", "SetSpec", "main", "pick_window", "record_set"]
 
@@ -170,6 +171,7 @@ def _save_window(spec: SetSpec, full: QPSet, start: int, rc: int, out_dir: Path)
             "description": spec.why,
             "form": spec.form,
             "regenerate": f"python -m qproll.bench_solvers.record --only {spec.name}",
+            "qproll_revision": git_revision(),
         }
     )
     return save_set(qps, out_dir / f"{spec.name}.npz", dtype=np.float32)

@@ -75,7 +75,8 @@ def _cpu() -> str:
     return platform.processor() or platform.machine()
 
 
-def _revision() -> str:
+def git_revision() -> str:
+    """The git revision of this checkout (short hash), or "unknown"."""
     try:
         out = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"],
@@ -99,7 +100,7 @@ def environment() -> dict[str, str]:
         "Python": platform.python_version(),
         "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "(unset)"),
         "load average (1/5/15 min)": "/".join(f"{v:.1f}" for v in os.getloadavg()),
-        "qproll revision": _revision(),
+        "qproll revision": git_revision(),
     }
     for p in _PACKAGES:
         try:
