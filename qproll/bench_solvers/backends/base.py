@@ -84,7 +84,7 @@ class Backend(ABC):
     @abstractmethod
     def read(self, out: Any) -> RawSolution: ...
 
-    # helpers shared by the backends ------------------------------------------------------------------
+    # shared by the backends --------------------------------------------------------------------------
     def failed(self, status: str) -> RawSolution:
         """A RawSolution for a call that raised or returned nothing."""
         nan = np.full(self.n, np.nan)
