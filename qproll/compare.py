@@ -246,10 +246,11 @@ def _diagnose(log: Mapping[str, np.ndarray], joint_range: np.ndarray) -> dict[st
     """What the log says about the contacts: the joints' closest approach to their limits over the run,
     and for a run whose grasp failed, when and at which finger, and the state just before.
 
-    ``at_loss`` reports, over the 0.1 s before the first tick with a finger out of contact (or below
-    the normal-force floor, or beyond the slip bound), per finger: the minimum normal force [N], the
-    maximum friction usage ‖f_t‖/(μλ_N) (μ the controller's), the maximum cap angle [rad], the slip [mm]
-    and the commanded joint targets' closest approach to the limits [rad].
+    ``first_failure`` is the first tick with a finger out of contact, below the normal-force floor or
+    beyond the slip bound (time from the loop's start [s], fingers, what), and over the 0.1 s before it,
+    per finger: the minimum normal force [N], the maximum friction usage ‖f_t‖/(μλ_N) (μ the
+    controller's), the maximum cap angle [rad], the slip [mm]; the commanded joint targets' closest
+    approach to the limits [rad] and the controller's statuses.
     """
     q = log["q"]
     out: dict[str, Any] = {}
@@ -272,7 +273,7 @@ def _diagnose(log: Mapping[str, np.ndarray], joint_range: np.ndarray) -> dict[st
         return out
     k = int(rows[0])
     names = [str(s) for s in log["finger_names"]]
-    dt = float(log["dt_s"]) if math.isfinite(float(log["dt_s"])) else 0.002
+    dt = float(log["dt_s"])
     w = slice(max(0, k - round(0.1 / dt)), k + 1)
     fingers = [names[i] for i in np.flatnonzero(bad[k])]
     what = []
