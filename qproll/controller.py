@@ -44,6 +44,9 @@ __all__ = ["Controller", "FeedforwardController", "QPController", "TickInfo", "m
 
 # Ω_f&o counts as near-singular for the condensed form below this σ_min/σ_max; the full form is used.
 NEAR_SINGULAR_REL = 1e-9
+# γ of the soft limits' discrete barriers [1/s] (qproll.qp.limits): a violated friction, normal-force,
+# cap or surface margin is recovered at γ|h| instead of within one tick
+BARRIER_RATE_PER_S = 20.0
 # σ_min of the condensed object matrix is evaluated every SIGMA_EVERY ticks on the compiled path (an SVD
 # is a tenth of the tick; exact singularity is caught every tick by the non-finite check)
 SIGMA_EVERY = 8
@@ -293,6 +296,7 @@ class QPController(_Base):
         P.gain[:] = (cfg.gains.grip_force_k_per_s, cfg.gains.centring_k_per_s)
         m = cfg.friction.facets
         P.mu_c[0] = (1.0 - cfg.friction.margin) * cfg.friction.mu * math.cos(math.pi / m)
+        P.barrier_rate[0] = BARRIER_RATE_PER_S
         P.fn_bounds[:] = (cfg.normal_force.min_n, cfg.normal_force.max_n)
         P.f_target[:] = cfg.normal_force.target_n
         for i, f in enumerate(fingers):

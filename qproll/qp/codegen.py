@@ -27,13 +27,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from qproll.qp import assembly, limits, physics_sx, rows, tasks
+from qproll.qp import assembly, limits, params, physics_sx, rows, symbols, tasks
 from qproll.qp.data import QPData
 from qproll.qp.params import ParamLayout, Params
 
 __all__ = ["CompiledAssembler", "build_function", "cache_dir", "make_assembler"]
 
-_SOURCES = (assembly, limits, physics_sx, rows, tasks, sys.modules[__name__])
+# everything the generated code depends on, the parameter layout included
+_SOURCES = (assembly, limits, params, physics_sx, rows, symbols, tasks, sys.modules[__name__])
 _CFLAGS = ("-O2", "-fPIC", "-shared")
 
 

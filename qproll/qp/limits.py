@@ -4,6 +4,13 @@ Row limits yield l ≤ G x ≤ u over the physics variables x (written once for 
 parameters, see :mod:`qproll.qp.rows`). ``soft`` limits (tactile, friction, force regulation) get ℓ1
 slacks in the elastic fallback; the others never do.
 
+The soft limits are discrete barriers: for a margin h ≥ 0 (e.g. μ_c λ_N − d·f) the row is
+h(t + Δt) ≥ (1 − γΔt) h(t), i.e. Δt ḣ ≥ −γΔt h(t) with γ = ``P.barrier_rate``. Far from the boundary
+the margin may shrink at most at the rate γ; a violated margin (h < 0) is asked to recover at the
+bounded rate γ|h| rather than all at once within one tick (which made small violations — sensor noise
+— infeasible and let the elastic fallback trade the motion away). With γΔt = 1 this is the plain
+one-tick prediction h(t + Δt) ≥ 0.
+
 Joint limits (I3) act on θ̇ only and are box bounds, computed in numpy (:class:`JointPositionLimit`,
 :class:`JointVelocityLimit`, :class:`JointAccelerationLimit`).
 """
@@ -67,9 +74,10 @@ class Limit(ABC):
 
 
 class FrictionPyramidLimit(Limit):
-    """I1: inscribed m-facet pyramid, shrunk to μ_c = (1 − margin) μ cos(π/m):
+    """I1: inscribed m-facet pyramid, shrunk to μ_c = (1 − margin) μ cos(π/m), as a barrier on the margin
+    h = μ_c λ_N − d_j·f (module docstring):
 
-    .. math::  d_j·f + Δt(d_j·\\dot f − (n·f)(d_j·\\dot n)) ≤ μ_c (λ_N + Δt \\dot λ_N),
+    .. math::  Δt(d_j·\\dot f − (n·f)(d_j·\\dot n) − μ_c \\dot λ_N) ≤ γΔt (μ_c λ_N − d_j·f),
        \\quad d_j = \\cos(2πj/m) t_1 + \\sin(2πj/m) t_2
 
     The (n·f)(d_j·ṅ) term is the rotation of the tangent directions with the normal.
@@ -93,6 +101,7 @@ class FrictionPyramidLimit(Limit):
     def rows(self, P):
         G, l, u = self._empty(P)
         dt, mu = P.dt[0], P.mu_c[0]
+        k = P.barrier_rate[0] * dt
         m = self.sizes.facets
         for i in range(self.sizes.n):
             t1, t2 = P.B[i][:, 0], P.B[i][:, 1]
@@ -104,12 +113,12 @@ class FrictionPyramidLimit(Limit):
                 d = c * t1 + s * t2
                 r = i * m + j
                 G[r] = dt * (rows.fdot_force(P, i, d[None, :])[0] - nf * (d @ ndot) - mu * lam_dot)
-                u[r] = mu * lam - d @ P.f[i]
+                u[r] = k * (mu * lam - d @ P.f[i])
         return G, l, u
 
 
 class NormalForceLimit(Limit):
-    """I2: f_min ≤ λ_N + Δt λ̇_N ≤ f_max [N]."""
+    """I2: f_min ≤ λ_N + Δt λ̇_N ≤ f_max [N], as barriers on λ_N − f_min and f_max − λ_N."""
 
     name, soft = "normal_force", True
 
@@ -127,13 +136,15 @@ class NormalForceLimit(Limit):
         for i in range(self.sizes.n):
             G[i] = dt * rows.lambda_n_rate(P, i)[0]
             lam = rows.lambda_n(P, i)
-            l[i] = P.fn_bounds[0] - lam
-            u[i] = P.fn_bounds[1] - lam
+            k = P.barrier_rate[0] * dt
+            l[i] = k * (P.fn_bounds[0] - lam)
+            u[i] = k * (P.fn_bounds[1] - lam)
         return G, l, u
 
 
 class SensingCapLimit(Limit):
-    """I4: the contact stays on the sensed cap, a_f·ν + (Δt/r) a_fᵀ R_fᵀ C ω_rel ≥ cos(γ_max − margin)."""
+    """I4: the contact stays on the sensed cap, a_f·ν + (Δt/r) a_fᵀ R_fᵀ C ω_rel ≥ cos(γ_max − margin)
+    (as a barrier on a_f·ν − cos(γ_max − margin))."""
 
     name, soft = "sensing_cap", True
 
@@ -152,12 +163,13 @@ class SensingCapLimit(Limit):
             a = P.axis_f[i]
             coef = ((a @ P.R_f[i].T) @ P.C[i]) * (dt / P.radius[i])
             G[i] = rows.omega_rel(P, i, coef[None, :])[0]
-            l[i] = P.cos_cap[i] - a @ P.nu[i]
+            l[i] = (P.barrier_rate[0] * dt) * (P.cos_cap[i] - a @ P.nu[i])
         return G, l, u
 
 
 class ObjectSurfaceLimit(Limit):
-    """I5: the contact stays on the usable object surface, g + Δt ∇g·(R_oᵀ C ω_rel) ≥ 0 [m]."""
+    """I5: the contact stays on the usable object surface, g + Δt ∇g·(R_oᵀ C ω_rel) ≥ 0 [m] (as a barrier
+    on g)."""
 
     name, soft = "object_surface", True
 
@@ -175,7 +187,7 @@ class ObjectSurfaceLimit(Limit):
         for i in range(self.sizes.n):
             coef = (P.gradg_w[i] @ P.C[i]) * dt
             G[i] = rows.omega_rel(P, i, coef[None, :])[0]
-            l[i] = -P.g_surf[i]
+            l[i] = -(P.barrier_rate[0] * dt) * P.g_surf[i]
         return G, l, u
 
 

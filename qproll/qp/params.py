@@ -130,6 +130,7 @@ def _fields(s: Sizes) -> list[tuple[str, tuple[int, ...]]]:
         ("w", (5,)),  # weights: object twist, wrench rate, joint rate, grip force, centring
         ("gain", (2,)),  # grip-force and centring gains [1/s]
         ("mu_c", (1,)),  # (1 − margin) μ cos(π/m)
+        ("barrier_rate", (1,)),  # γ of the soft limits' barriers [1/s] (qproll.qp.limits)
         ("fn_bounds", (2,)),  # f_min, f_max [N]
         ("cos_cap", (n,)),  # cos(γ_max − cap margin)
         ("axis_f", (n, 3)),  # dome axes a_f in {f}

@@ -68,6 +68,10 @@ class SolverBackend(ABC):
             status, msg = QPStatus.SOLVER_ERROR, "non-finite solution"
         if status is QPStatus.OPTIMAL:
             self._x_prev = x
+        else:
+            # a failed solve leaves no usable warm start (proxsuite then reports feasible problems
+            # infeasible): the next solve sets up from scratch
+            self.reset()
         return SolveResult(x, status, dt, iters, msg)
 
     def reset(self) -> None:
@@ -154,6 +158,9 @@ class ProxqpBackend(SolverBackend):
         # caps (outer 100, inner 20: at most ~20 ms) make it a TIME_LIMIT instead.
         s.max_iter = 100
         s.max_iter_in = 20
+        # its default infeasibility thresholds flag some feasible per-tick QPs (badly scaled rows)
+        s.eps_primal_inf = 1e-12
+        s.eps_dual_inf = 1e-12
         s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._lb = np.zeros(qp.n)
         self._ub = np.zeros(qp.n)

@@ -93,7 +93,8 @@ def test_normal_force_at_its_minimum(tick):
     dq = solve(qp)
     rates = mechanics.forward_rates(tick.state, tick.c.kin.J @ dq)
     lam = [_lam_plus(tick, rates, i, dt) for i in range(3)]
-    assert min(lam) >= lam0 - 1e-9
+    # fingers 1, 2 start ~1e-9 N below finger 0's force: the barrier recovers that at γ|h|, not at once
+    assert min(lam) >= lam0 - 1e-8
     assert abs(lam[0] - lam0) < 1e-7  # active
     # without the bound the grip task would have lowered it
     P.fn_bounds[0] = 0.0

@@ -14,11 +14,11 @@ from qproll.qp.solvers import available_solvers, make_backend
 SOLVERS = available_solvers()
 # Joint-rate agreement with the reference [rad/s]. The joint-rate regulariser ρ = 1e-5 leaves H with
 # eigenvalues ~1e-5, so a solver stopping at a KKT residual ε is off by up to ~ε/ρ along those directions.
-# Measured worst cases on this set at ε = 1e-9: daqp 1e-13, quadprog 8e-12, proxqp 3e-5 (native) /
-# 1.5e-7 (qpsolvers, duality-gap check on), osqp 3e-4 (no polishing) / 9e-5, piqp 1.9e-4, clarabel 5e-3.
+# Measured worst cases on this set at ε = 1e-9: daqp 5e-14, quadprog 8e-12, proxqp 6e-5 (native) /
+# 2e-5 (qpsolvers, duality-gap check on), osqp 3e-4 (no polishing) / 9e-5, clarabel 2e-3, piqp 3e-3.
 # The tolerances below are those with a margin of ~3.
-X_TOL = {"daqp": 1e-10, "qpsolvers:daqp": 1e-10, "qpsolvers:quadprog": 1e-10, "proxqp": 1e-4}
-X_TOL |= {"qpsolvers:proxqp": 1e-6, "qpsolvers:piqp": 6e-4, "qpsolvers:clarabel": 1.5e-2}
+X_TOL = {"daqp": 1e-10, "qpsolvers:daqp": 1e-10, "qpsolvers:quadprog": 1e-10, "proxqp": 2e-4}
+X_TOL |= {"qpsolvers:proxqp": 6e-5, "qpsolvers:piqp": 1e-2, "qpsolvers:clarabel": 6e-3}
 X_TOL |= {"osqp": 1e-3, "qpsolvers:osqp": 3e-4}
 
 
