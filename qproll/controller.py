@@ -138,9 +138,13 @@ class _Base:
         the measured joint positions."""
         self.sensing.reset()
         sensed = self.sensing.update(obs)
-        if not sensed.ok:
+        if len(sensed.hold_reasons) > len(sensed.lost_contact):
             raise QprollError("cannot start: " + "; ".join(sensed.hold_reasons))
+        # A finger without a usable first tactile frame (a dropout) does not stop the start: the ticks
+        # hold until its frames come.
         self.t0 = obs.t
+        if sensed.lost_contact:  # the anchor poses were not updated: do it for the start state
+            self.kin.update(obs.joints.q)
         self.motion = DesiredMotion(self.task.motion, self.sensing.T_wo.copy(), self.joint_axis)
         w = self.task.motion.wrench
         self.wrench_goal = WrenchGoal(w.target_n, w.rate_n_per_s, self.axis_force())

@@ -66,6 +66,7 @@ class SensedGrasp:
     hold_reasons: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     pose_fresh: bool = True
+    lost_contact: list[str] = field(default_factory=list)  # fingers among the hold reasons
 
     @property
     def ok(self) -> bool:
@@ -178,6 +179,7 @@ class GraspSensing:
             why = "no contact" if (r.valid and not r.stale and not r.in_contact) else "invalid or stale frame"
             name = self.finger_names[i]
             if age > self.max_tactile_age_s:
+                out.lost_contact.append(name)
                 out.hold_reasons.append(
                     f"finger {name} lost contact ({why}; last usable frame {age * 1e3:.0f} ms ago)"
                 )

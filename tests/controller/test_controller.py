@@ -10,6 +10,7 @@ import pytest
 
 from qproll import mechanics
 from qproll.controller import FeedforwardController, QPController, make_controller
+from qproll.errors import QprollError
 from qproll.kinematics import HandKinematics
 from qproll.plant import CommandMode
 from qproll.qp.data import QPStatus, SolveResult
@@ -218,3 +219,21 @@ def test_a_tactile_frame_is_taken_once(cylinder_start, new_controller):
     obs.tactile[0].seq += 1
     c.step(obs)
     np.testing.assert_allclose(c.sensing.F_a[0], F_before + 0.1)
+
+
+def test_a_dropped_first_tactile_frame_does_not_stop_the_start(cylinder_start, new_controller):
+    """reset() with one finger's first frame invalid starts anyway; the ticks hold until a frame comes."""
+    _, _, obs0 = cylinder_start
+    c = new_controller()
+    obs = _obs_copy(obs0)
+    obs.tactile[1].valid = False
+    c.reset(obs)
+    assert c.step(obs).mode is CommandMode.HOLD
+    assert "f1 lost contact" in c.last_info.hold_reasons[0]
+    cmd = c.step(_obs_copy(obs0))
+    assert cmd.mode is CommandMode.TRACK
+    # without any object pose there is nothing to anchor the motion on: that start fails
+    fresh = _obs_copy(obs0)
+    fresh.object.valid = False
+    with pytest.raises(QprollError, match="no valid object pose"):
+        new_controller().reset(fresh)
