@@ -42,6 +42,6 @@ motion:
   waypoints:
     - {t_s: 0.0, angle_rad: 0.0}
     - {t_s: 4.0, angle_rad: -0.4}
-  wrench: {target_n: 1.0}
+  wrench: {target_n: -1.0}   # the object pushes along −z, into the thread
 plant:
   sim: {timestep_s: 0.001, integrator: implicitfast, contact_solref_s: 0.002}
