@@ -28,6 +28,7 @@ from qproll.config import TaskConfig
 from qproll.contact import tangent_basis
 from qproll.errors import QprollError
 from qproll.kinematics import HandKinematics
+from qproll.mechanics_fast import RateSystemBuilder
 from qproll.plant import Command, CommandMode, Observation
 from qproll.qp.data import QPData, QPStatus, SolveResult
 from qproll.qp.elastic import ElasticProblem
@@ -131,6 +132,20 @@ class _Base:
         self.predict_pose = True
         self._V_pred = np.zeros(6)  # object twist the model predicted at the last tick
         self._t_now = 0.0
+        # the rate equations of the slow paths (reference assembly, full form, near-singular ticks), compiled
+        # once per controller; its outputs are views of reused buffers, valid until the next build
+        s = self.sensing
+        self.rates = RateSystemBuilder(self.n, env.kind)
+        self.rates.set_constants(
+            s.surface, kinematics.T_af0, s.K_spr, s.fingertips, s.mass_kg, s.com_o, GRAVITY_W, env
+        )
+
+    def rate_system(self) -> tuple[list[mechanics.FingerTerms], mechanics.RateSystem]:
+        """(terms, system) of the rate equations at the last sensed state (the builder's buffers: valid until
+        the next call)."""
+        s = self.sensing
+        s.derive()
+        return self.rates.build_arrays(s.T_wo, self.kin.T_wa, s.T_wf, s.p_w, s.n_w, s.F_w)
 
     # -- references -------------------------------------------------------------------------------
     def reset(self, obs: Observation) -> None:
@@ -386,8 +401,8 @@ class QPController(_Base):
         self._t_now = obs.t
         sensed = self.sensing.update(obs)
         info.notes = tuple(sensed.notes)
-        if self.seq == 0 and self.assembly_note:
-            info.notes = (self.assembly_note, *info.notes)
+        if self.seq == 0:
+            info.notes = (*(n for n in (self.assembly_note, self.rates.note) if n), *info.notes)
         if not sensed.ok:
             return self._hold(obs, sensed.hold_reasons, t_start, info)
         t = obs.t - self.t0
@@ -416,9 +431,7 @@ class QPController(_Base):
             info.phases_s["assemble"] = t_asm - t_start
         if not fast:
             try:
-                state = self.sensing.grasp_state()
-                terms = mechanics.finger_terms(state)
-                system = mechanics.assemble(state, terms=terms)
+                terms, system = self.rate_system()
             except (QprollError, np.linalg.LinAlgError, ValueError) as e:
                 return self._hold(obs, [f"grasp model failed: {e}"], t_start, info)
             t_phys = time.perf_counter()
@@ -553,7 +566,8 @@ class FeedforwardController(QPController):
         if dtheta is None:
             self.desired_twist(t, sensed.pose_fresh, self._V_des)
             try:
-                dtheta = mechanics.feedforward(self.sensing.grasp_state(), self._V_des, self.kin.J)
+                _, system = self.rate_system()
+                dtheta = mechanics.feedforward(None, self._V_des, self.kin.J, system=system)
             except (QprollError, np.linalg.LinAlgError, ValueError) as e:
                 return self._hold(obs, [f"feedforward failed: {e}"], t_start, info)
         info.V_o_des = self._V_des.copy()
