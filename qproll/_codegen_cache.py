@@ -1,16 +1,31 @@
-"""Compile a casadi Function to a shared library once, and cache it outside the source tree.
+"""Compile casadi Functions to a shared library once, and cache it outside the source tree.
 
-The generated C is compiled with the system C compiler (``$CC``, else ``gcc``, else ``cc``) into
-``$XDG_CACHE_HOME/qproll/codegen`` (default ``~/.cache/qproll/codegen``). The file name carries a hash of
-the generated source, the casadi version and the compiler command, so a changed function, casadi or flag
-never loads a stale library. Writes are concurrency-safe: each process compiles into its own temporary
-file in the cache directory and moves it into place with an atomic rename.
+This is the one compiled-code cache of the project: the rate equations (:mod:`qproll.mechanics_fast`),
+the QP assembly (:mod:`qproll.qp.codegen`) and the plant's flexure law (``sim.flexure``) all build through
+it. docs/controller.md §Compiled-code cache describes it for users.
 
-Flags: ``-O1`` by default, which keeps the compile time of large generated functions (thousands of
-scalar operations) to seconds; pass ``-O3`` for small ones, where it costs little more (measured for the
-rate function of :mod:`qproll.mechanics_fast`, see :data:`qproll.mechanics_fast.FLAGS`).
-``-ffp-contract=off`` keeps the arithmetic free of fused multiply-adds, so results do not depend on the
-CPU the library happens to be compiled on.
+Location: ``$QPROLL_CACHE/codegen`` if ``QPROLL_CACHE`` is set, else ``$XDG_CACHE_HOME/qproll/codegen``,
+else ``~/.cache/qproll/codegen``. Nothing is ever pruned; deleting the directory clears it.
+
+Compiler: ``$CC`` if set (a missing ``$CC`` means no compiler: it is never silently replaced), else
+``gcc``, ``cc`` or ``clang`` on the path.
+
+Key: the file name carries a hash of the generated C source (or of a caller-supplied key, see below),
+the casadi version, the compiler command and the flags, so a changed function, casadi, compiler or flag
+never loads a stale library. A caller whose C is expensive to generate (the QP assembly traces the whole
+condensed QP) passes ``key`` — a string that determines the generated code — and a zero-argument
+callable returning the Functions: they are then only built on a cache miss.
+
+Concurrency: one process builds a given library while the others wait for it on a per-library lock file
+(``flock``; two test processes starting together compile once); the build goes into a temporary file in
+the cache directory that is moved into place with an atomic rename, so a reader never sees a half-written
+library. The lock file is removed after the build: if that races with a late waiter, the worst case is
+an identical second compile, never a corrupt file.
+
+Flags are per caller (full command-line flags, ``-fPIC -shared`` included): ``-O1`` by default, which keeps
+the compile time of large generated functions (thousands of scalar operations) to seconds; small, hot
+functions pass ``-O2``/``-O3``. ``-ffp-contract=off`` keeps the arithmetic free of fused multiply-adds, so
+results do not depend on the CPU the library happens to be compiled on.
 
 Typical use (per task, never per tick)::
 
@@ -23,81 +38,133 @@ Typical use (per task, never per tick)::
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["DEFAULT_FLAGS", "cache_dir", "compile_function", "compile_or_reason", "load_compiled"]
+__all__ = [
+    "DEFAULT_FLAGS",
+    "cache_dir",
+    "compile_function",
+    "compile_or_reason",
+    "find_compiler",
+    "load_compiled",
+]
 
 DEFAULT_FLAGS = ("-O1", "-ffp-contract=off", "-fPIC", "-shared")
 COMPILE_TIMEOUT_S = 120.0
 
+Functions = ca.Function | Sequence[ca.Function]
+FunctionSource = Functions | Callable[[], Functions]
+
 
 def cache_dir() -> Path:
-    """Where compiled libraries are kept: ``$XDG_CACHE_HOME/qproll/codegen`` or ``~/.cache/qproll/codegen``."""
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "qproll" / "codegen"
+    """Where compiled libraries are kept: ``$QPROLL_CACHE/codegen``, else ``$XDG_CACHE_HOME/qproll/codegen``,
+    else ``~/.cache/qproll/codegen``."""
+    root = os.environ.get("QPROLL_CACHE")
+    if not root:
+        root = str(Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "qproll")
+    return Path(root) / "codegen"
 
 
-def _compiler() -> str | None:
+def find_compiler() -> str | None:
+    """The C compiler command: ``$CC`` if set and executable (else None), otherwise gcc, cc or clang."""
     cc = os.environ.get("CC")
     if cc:
         return shutil.which(cc) or (cc if os.path.isfile(cc) and os.access(cc, os.X_OK) else None)
-    return shutil.which("gcc") or shutil.which("cc")
+    for name in ("gcc", "cc", "clang"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+def _no_compiler_reason() -> str:
+    cc = os.environ.get("CC")
+    tried = f"CC={cc!r} is not an executable" if cc else "none of gcc, cc, clang on the path"
+    return f"no C compiler found ({tried}; set CC to a C compiler)"
+
+
+def _as_list(fns: Functions) -> list[ca.Function]:
+    return [fns] if isinstance(fns, ca.Function) else list(fns)
+
+
+def _generate(fns: list[ca.Function], directory: str) -> Path:
+    """Write the C of ``fns`` (one translation unit) into ``directory``; returns the file."""
+    c_name = "generated.c"  # the generator wants an identifier; the stem names the library
+    gen = ca.CodeGenerator(c_name, {"with_header": False})
+    for f in fns:
+        gen.add(f)
+    gen.generate(directory + os.sep)
+    return Path(directory) / c_name
 
 
 def compile_or_reason(
-    fn: ca.Function | Sequence[ca.Function],
+    fn: FunctionSource,
     name: str | None = None,
     flags: tuple[str, ...] = DEFAULT_FLAGS,
+    *,
+    key: str | None = None,
+    timeout_s: float = COMPILE_TIMEOUT_S,
 ) -> tuple[Path | None, str]:
-    """Generate C for ``fn`` (one Function, or several into one library), compile it or find it in the
-    cache; return (library path, note).
+    """Compile ``fn`` (one Function, or several into one library) or find it in the cache; return
+    (library path, note).
+
+    Args:
+        fn: the Function(s), or — with ``key`` — a zero-argument callable returning them, called only on
+            a cache miss.
+        name: the file stem (default: the first function's name; required when ``fn`` is a callable).
+            The C symbols are the functions' names.
+        flags: the compiler's command-line flags.
+        key: what determines the generated code, if the caller knows it without generating it; the
+            cache is then keyed by it instead of by the C source.
+        timeout_s: limit of one compilation [s].
 
     The path is ``None`` when there is no C compiler or the compilation fails; the note then says why
-    (for the caller's log). ``name`` is the file stem (default: the first function's name); the C symbols
-    are the functions' names.
+    (for the caller's log; it starts with "no C compiler" in the first case).
     """
-    fns = [fn] if isinstance(fn, ca.Function) else list(fn)
-    stem = name or fns[0].name()
+    if callable(fn) and not isinstance(fn, ca.Function):
+        if key is None or name is None:
+            raise ValueError("a callable fn needs a key and a name")
+    cc = find_compiler()
+    if cc is None:
+        return None, _no_compiler_reason()
+    command = " ".join((cc, *flags))
     with tempfile.TemporaryDirectory(prefix="qproll_codegen_") as tmp:
-        c_name = "generated.c"  # the generator wants an identifier; the stem names the library
-        gen = ca.CodeGenerator(c_name, {"with_header": False})
-        for f in fns:
-            gen.add(f)
-        gen.generate(tmp + os.sep)
-        c_file = Path(tmp) / c_name
-        source = c_file.read_bytes()
-        cc = _compiler()
-        if cc is None:
-            return None, f"no C compiler found (CC={os.environ.get('CC', '')!r}, gcc, cc)"
-        key = hashlib.sha256(source + ca.__version__.encode() + " ".join((cc, *flags)).encode()).hexdigest()
-        target = cache_dir() / f"{stem}_{key[:16]}.so"
+        c_file: Path | None = None
+        if key is None:
+            fns = _as_list(fn)
+            c_file = _generate(fns, tmp)
+            content = c_file.read_bytes()
+        else:
+            content = key.encode()
+        stem = name or _as_list(fn)[0].name()
+        digest = hashlib.sha256(content + ca.__version__.encode() + command.encode()).hexdigest()
+        target = cache_dir() / f"{stem}_{digest[:16]}.so"
         if target.is_file():
             return target, f"cached {target.name}"
         t0 = time.perf_counter()
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
-            fd, part = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
-            os.close(fd)
-            try:
-                subprocess.run(
-                    [cc, *flags, str(c_file), "-o", part, "-lm"],
-                    check=True,
-                    capture_output=True,
-                    timeout=COMPILE_TIMEOUT_S,
-                )
-                os.replace(part, target)  # atomic: a concurrent compile of the same source is identical
-            finally:
-                if os.path.exists(part):
-                    os.unlink(part)
+            lock_path = target.parent / f".{target.name}.lock"
+            with open(lock_path, "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+                try:
+                    if target.is_file():  # built by another process while this one waited
+                        return target, f"cached {target.name} (built concurrently)"
+                    if c_file is None:
+                        c_file = _generate(_as_list(fn()), tmp)
+                    _compile(cc, flags, c_file, target, timeout_s)
+                finally:
+                    lock_path.unlink(missing_ok=True)
         except subprocess.CalledProcessError as e:
             err = e.stderr.decode(errors="replace").strip().splitlines()
             return None, f"C compilation of {stem} failed ({cc}): {err[-1] if err else e}"
@@ -106,15 +173,30 @@ def compile_or_reason(
     return target, f"compiled {target.name} in {time.perf_counter() - t0:.1f} s"
 
 
+def _compile(cc: str, flags: tuple[str, ...], c_file: Path, target: Path, timeout_s: float) -> None:
+    """Compile into a temporary file next to ``target``, then rename it into place (atomic)."""
+    fd, part = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
+    os.close(fd)
+    try:
+        subprocess.run(
+            [cc, *flags, str(c_file), "-o", part, "-lm"], check=True, capture_output=True, timeout=timeout_s
+        )
+        os.replace(part, target)
+    finally:
+        if os.path.exists(part):
+            os.unlink(part)
+
+
 def compile_function(
-    fn: ca.Function | Sequence[ca.Function], name: str | None = None, flags: tuple[str, ...] = DEFAULT_FLAGS
+    fn: FunctionSource, name: str | None = None, flags: tuple[str, ...] = DEFAULT_FLAGS, **kw
 ) -> Path | None:
-    """The cached shared library of ``fn`` (compiled on first use), or ``None`` if it cannot be built."""
-    return compile_or_reason(fn, name, flags)[0]
+    """The cached shared library of ``fn`` (compiled on first use), or ``None`` if it cannot be built.
+    Keywords as :func:`compile_or_reason`."""
+    return compile_or_reason(fn, name, flags, **kw)[0]
 
 
 def load_compiled(
-    fn: ca.Function | Sequence[ca.Function],
+    fn: Functions,
     name: str | None = None,
     flags: tuple[str, ...] = DEFAULT_FLAGS,
     symbol: str | None = None,
@@ -124,7 +206,7 @@ def load_compiled(
     path, note = compile_or_reason(fn, name, flags)
     if path is None:
         return None, note
-    sym = symbol or (fn.name() if isinstance(fn, ca.Function) else fn[0].name())
+    sym = symbol or _as_list(fn)[0].name()
     try:
         return ca.external(sym, str(path)), note
     except RuntimeError as e:

@@ -24,16 +24,13 @@ flexure's range.
 from __future__ import annotations
 
 import functools
-import hashlib
 import math
-import os
-import shutil
-import subprocess
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+
+from qproll._codegen_cache import compile_or_reason
 
 __all__ = [
     "CompiledFlexure",
@@ -240,46 +237,23 @@ def _casadi_function(n: int):
     return ca.Function(f"qproll_flexure{n}", [*qs, Ks], [*taus, ca.vertcat(*Fs), ca.vertcat(*poses)])
 
 
-def _cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "qproll" / "flexure"
+# -O3: the law runs every physics step and compiles in well under a second
+_CFLAGS = ("-O3", "-fPIC", "-shared")
 
 
 @functools.cache
 def _compiled_library(n: int) -> tuple[str, Path]:
-    """Generate C for n fingers, compile it once with gcc -O3 into the user cache, return (name, .so).
-    Memoised: the C source (whose hash names the library) is generated once per process."""
-    import casadi as ca
+    """The compiled law for n fingers from the project's compiled-code cache (:mod:`qproll._codegen_cache`):
+    (symbol, .so). Memoised: the C source (whose hash keys the library) is generated once per process.
 
+    Raises:
+        RuntimeError: no C compiler, or the compilation failed (the message says which).
+    """
     fun = _casadi_function(n)
-    name = fun.name()
-    with tempfile.TemporaryDirectory() as tmp:
-        c_file = Path(tmp) / f"{name}.c"
-        gen = ca.CodeGenerator(c_file.name, {"with_header": False})
-        gen.add(fun)
-        gen.generate(tmp + os.sep)
-        source = c_file.read_text()
-        key = hashlib.sha1(source.encode()).hexdigest()[:16]
-        cache = _cache_dir()
-        so = cache / f"{name}_{key}.so"
-        if so.is_file():
-            return name, so
-        cache.mkdir(parents=True, exist_ok=True)
-        cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
-        if cc is None:
-            raise RuntimeError("no C compiler found (gcc or cc)")
-        tmp_so = Path(tmp) / so.name
-        subprocess.run(
-            [cc, "-O3", "-fPIC", "-shared", str(c_file), "-o", str(tmp_so), "-lm"],
-            check=True,
-            capture_output=True,
-            timeout=120,
-        )
-        # Atomic: another process may compile the same file at the same time.
-        part = cache / f".{so.name}.{os.getpid()}"
-        shutil.copyfile(tmp_so, part)
-        os.replace(part, so)
-    return name, so
+    so, note = compile_or_reason(fun, flags=_CFLAGS)
+    if so is None:
+        raise RuntimeError(note)
+    return fun.name(), so
 
 
 class CompiledFlexure:
@@ -354,5 +328,5 @@ def make_flexure_backend(
         raise ValueError(f"flexure backend must be 'auto', 'compiled' or 'numpy', got {backend!r}")
     try:
         return CompiledFlexure(K, qpos_adr, dof_adr)
-    except (RuntimeError, OSError, subprocess.SubprocessError):
+    except (RuntimeError, OSError):
         return NumpyFlexure(K, qpos_adr, dof_adr)

@@ -8,43 +8,32 @@ computed inside); the task's constant fields (:data:`CONSTANT_FIELDS`) are built
     H (n_q×n_q), g, Cᵀ (n_q×m, i.e. C row-major), l, u, the object rows (ζ, λ̇) of Mmap and m₀, L (6×6), V_o*,
     lb, ub (joint bounds I3) and the number of joints whose acceleration band gave way
 
-The artefact is built on first use into ``$QPROLL_CACHE`` (default ``$XDG_CACHE_HOME/qproll`` or
-``~/.cache/qproll``), keyed by the problem structure, the generating source and the casadi version. Without
-a C compiler, :func:`make_assembler` returns None and says so; the numpy assembly is then used.
+The artefact is built on first use in the project's compiled-code cache (:mod:`qproll._codegen_cache`:
+``$QPROLL_CACHE/codegen``, default ``~/.cache/qproll/codegen``), keyed by the problem structure, the
+generating source, the casadi version, the compiler and the flags, so a cache hit costs no tracing.
+Without a C compiler, :func:`make_assembler` returns None and says so; the numpy assembly is then used.
 """
 
 from __future__ import annotations
 
-import fcntl
 import hashlib
-import os
-import shutil
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from qproll import _codegen_cache
 from qproll.qp import assembly, limits, params, physics_sx, rows, symbols, tasks
 from qproll.qp.data import QPData
 from qproll.qp.params import ParamLayout, Params
 
-__all__ = ["CompiledAssembler", "build_function", "cache_dir", "make_assembler"]
+__all__ = ["CompiledAssembler", "build_function", "compile_function", "make_assembler"]
 
 # everything the generated code depends on, the parameter layout included
 _SOURCES = (assembly, limits, params, physics_sx, rows, symbols, tasks, sys.modules[__name__])
 _CFLAGS = ("-O2", "-fPIC", "-shared")
-
-
-def cache_dir() -> Path:
-    """Where compiled artefacts live (outside the source tree)."""
-    env = os.environ.get("QPROLL_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "qproll"
+_COMPILE_TIMEOUT_S = 900.0  # -O2 on the whole condensed QP: tens of seconds on a loaded 2-core machine
 
 
 # Fields that are constants of the task (hand, flexures, environment joint): their values are built into
@@ -55,7 +44,7 @@ CONSTANT_FIELDS = ("S", "N", "K_spr", "T_af0", "radius", "axis_f", "surf", "com_
 
 def _key(problem) -> str:
     h = hashlib.sha256()
-    h.update(f"{problem.sizes!r};{ca.__version__};{_CFLAGS}".encode())
+    h.update(f"{problem.sizes!r}".encode())  # the cache adds casadi's version, the compiler and flags
     for name in CONSTANT_FIELDS:
         h.update(np.ascontiguousarray(getattr(problem.P, name)).tobytes())
     h.update(",".join(f"{t.__class__.__name__}" for t in problem.tasks).encode())
@@ -106,56 +95,22 @@ def _object_rows(sizes) -> slice:
     return slice(sizes.zeta.start, sizes.zeta.start + 6)
 
 
-def _compiler() -> str | None:
-    for cc in (os.environ.get("CC"), "gcc", "cc", "clang"):
-        if cc and shutil.which(cc):
-            return cc
-    return None
-
-
-def compile_function(problem, directory: Path | None = None) -> Path:
-    """Generate, compile and cache the assembly; returns the shared library's path.
+def compile_function(problem) -> Path:
+    """Generate, compile and cache the assembly (traced only on a cache miss); returns the library's path.
 
     Raises:
-        RuntimeError: no C compiler, or the compilation failed.
+        RuntimeError: no C compiler ("no C compiler ..."), or the compilation failed.
     """
-    cc = _compiler()
-    if cc is None:
-        raise RuntimeError("no C compiler found (gcc, cc or clang; or set CC)")
-    directory = directory or cache_dir()
-    directory.mkdir(parents=True, exist_ok=True)
-    key = _key(problem)
-    lib = directory / f"qproll_assembly_{key}.so"
-    if lib.is_file():
-        return lib
-    # one builder per artefact; the others wait for it (the lock is released when its file closes)
-    with open(directory / f"qproll_assembly_{key}.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        if lib.is_file():
-            return lib
-        _generate_and_compile(problem, cc, directory, lib)
+    lib, note = _codegen_cache.compile_or_reason(
+        lambda: build_function(problem),
+        "qproll_assembly",
+        _CFLAGS,
+        key=_key(problem),
+        timeout_s=_COMPILE_TIMEOUT_S,
+    )
+    if lib is None:
+        raise RuntimeError(note)
     return lib
-
-
-def _generate_and_compile(problem, cc: str, directory: Path, lib: Path) -> None:
-    f = build_function(problem)
-    with tempfile.TemporaryDirectory(dir=directory) as tmp:
-        cwd = os.getcwd()
-        try:
-            os.chdir(tmp)
-            gen = ca.CodeGenerator("qproll_assembly.c", {"with_header": False})
-            gen.add(f)
-            gen.generate()
-        finally:
-            os.chdir(cwd)
-        src = Path(tmp) / "qproll_assembly.c"
-        out = Path(tmp) / lib.name
-        r = subprocess.run(
-            [cc, *_CFLAGS, str(src), "-o", str(out), "-lm"], capture_output=True, text=True, timeout=900
-        )
-        if r.returncode != 0:
-            raise RuntimeError(f"compiling the assembly failed: {r.stderr[-2000:]}")
-        os.replace(out, lib)  # atomic: a reader never sees a half-written library
 
 
 class CompiledAssembler:
@@ -200,7 +155,7 @@ def make_assembler(problem, required: bool = False) -> tuple[CompiledAssembler |
     """
     try:
         return CompiledAssembler(problem, compile_function(problem)), ""
-    except (RuntimeError, OSError, subprocess.SubprocessError) as e:
+    except (RuntimeError, OSError) as e:
         if required:
             raise
         return None, f"compiled assembly unavailable ({e}); using the numpy assembly"

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from qproll import lie, mechanics
-from qproll.qp import codegen
+from qproll._codegen_cache import find_compiler
 
-pytestmark = pytest.mark.skipif(codegen._compiler() is None, reason="no C compiler")
+pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
 
 def _random_observation(obs0, rng):
@@ -97,7 +97,7 @@ def test_no_compiler_falls_back_to_numpy_and_says_so(cylinder_start, monkeypatch
     from qproll.controller import QPController
     from qproll.kinematics import HandKinematics
 
-    monkeypatch.setattr(codegen, "_compiler", lambda: None)
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))  # a missing compiler, an empty cache
     monkeypatch.setenv("QPROLL_CACHE", str(tmp_path))
     task, names, obs = cylinder_start
     c = QPController(task, HandKinematics.from_task(task, joint_names=names), assembly="auto")
