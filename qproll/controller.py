@@ -51,7 +51,6 @@ BARRIER_RATE_PER_S = 20.0
 # σ_min of the condensed object matrix is evaluated every SIGMA_EVERY ticks on the compiled path (an SVD
 # is a tenth of the tick; exact singularity is caught every tick by the non-finite check)
 SIGMA_EVERY = 8
-FULL_FORM_SOLVER = "proxqp"
 
 
 @dataclass
@@ -488,12 +487,11 @@ class QPController(_Base):
         if not full:
             return self.backend, self.elastic_backend, self.problem.elastic
         if self._full_backend is None:
-            # The full form mixes N/m and m in one matrix; proxsuite resolves it far more accurately than
-            # the active-set solvers (tests/controller/test_qp.py), whatever the task's solver.
-            full = lambda: make_backend(FULL_FORM_SOLVER, self.task.controller.solver.tolerance, 1.0)  # noqa: E731
-            self._full_backend = full()
+            # the task's solver on both forms (daqp is exact on the full form with its equalities
+            # eliminated: tests/controller/test_qp.py)
+            self._full_backend = self._mk()
             self._full_elastic = (
-                full(),
+                self._mk(),
                 ElasticProblem(self.problem.full_qp, self.problem.elastic.soft, self.problem.row_names),
             )
         return self._full_backend, self._full_elastic[0], self._full_elastic[1]

@@ -105,6 +105,10 @@ class DaqpBackend(SolverBackend):
         self._fill(qp)
         self._model = daqp.Model()
         self._model.settings = {
+            # With the automatic choice a Model set up on the full form (equality rows, singular Hessian)
+            # falls back to proximal iterations and stops ~1e-2 rad/s off; with the equalities eliminated
+            # it is exact on both forms (docs/solver-benchmark.md).
+            "eq_reduction": 1,
             "primal_tol": self.tolerance,
             "iter_limit": 2000,
             "time_limit": self.time_limit_s,

@@ -72,6 +72,42 @@ def test_full_and_condensed_formulations_agree(tick):
     assert eq < 1e-8 and ineq < 1e-8
 
 
+def test_daqp_is_exact_on_the_full_form(cylinder_start, new_controller):
+    """daqp (the default solver, on both forms) gives the condensed form's joint rates on the full form.
+
+    Over closed-loop ticks (the same daqp backend warm-started as in the controller): the condensed form
+    is θ̇ of the full form with E1–E6 eliminated, so the two agree up to the solver tolerance 1e-10 times
+    the conditioning, here measured 3e-11 rad/s.
+    """
+    from sim.plant import SimPlant
+
+    task, _, _ = cylinder_start
+    plant = SimPlant(task)
+    plant.reset()
+    c = new_controller(task, formulation="full", assembly="numpy")
+    ref = new_controller(task, assembly="numpy")
+    cond, full = make_backend("daqp", tolerance=1e-10), make_backend("daqp", tolerance=1e-10)
+    nq = c.sizes.nq
+    for _ in range(20):
+        obs = plant.read()
+        cmd = c.step(obs)
+        assert c.last_info.formulation == "full" and c.last_info.status is QPStatus.OPTIMAL
+        assert c.last_info.solver == "daqp"
+        ref.sensing.update(obs)
+        terms, system = ref.rate_system()
+        ref._fill_params(terms, obs.t - c.t0, True)
+        dq = cond.solve(ref.problem.assemble(system, ref.kin.q, c.dq_cmd, reference=True)).x[:nq]
+        r = full.solve(ref.problem.assemble_full(system))
+        assert r.status is QPStatus.OPTIMAL
+        np.testing.assert_allclose(r.x[:nq], dq, rtol=0, atol=1e-9)  # [rad/s]
+        eq, _ = ref.problem.full_qp.residuals(r.x)
+        assert eq < 1e-9
+        plant.write(cmd)
+        plant.step(c.dt)
+    plant.close()
+    assert np.abs(dq).max() > 0.01  # the hand moved [rad/s]
+
+
 # --- each inequality family active and respected ------------------------------------------------------
 
 

@@ -44,8 +44,9 @@ def _commands(c, obs0, seq):
     ("cls", "kw", "tol"),
     [
         (QPController, {"assembly": "numpy"}, 1e-12),
-        # the full form's iterative solver amplifies the 1e-15 differences of the rate equations
-        (QPController, {"formulation": "full"}, 1e-9),
+        # the full form's equality elimination amplifies the 1e-15 differences of the rate equations
+        # (measured 1.4e-11)
+        (QPController, {"formulation": "full"}, 1e-10),
         (FeedforwardController, {"assembly": "numpy", "feedback": True}, 1e-12),
     ],
 )
@@ -65,3 +66,13 @@ def test_slow_path_commands_match_the_reference_mechanics(cylinder_start, sequen
     assert np.abs(dq_r).max() > 1e-3  # the hand moves [rad/s]
     np.testing.assert_allclose(dq_f, dq_r, rtol=0, atol=tol)  # [rad/s]
     np.testing.assert_allclose(q_f, q_r, rtol=0, atol=tol)  # [rad]
+
+
+def test_the_rate_backend_is_reported_on_the_first_tick(cylinder_start, new_controller):
+    _, _, obs = cylinder_start
+    c = new_controller(assembly="numpy")
+    assert c.rates.note
+    c.step(obs)
+    assert c.rates.note in c.last_info.notes
+    c.step(obs)
+    assert c.rates.note not in c.last_info.notes
