@@ -1,9 +1,9 @@
 # Stress scenarios of problems/screw.yaml for `qproll compare` (qproll.compare); see cylinder_spin.yaml
 # for the override syntax. The nominal motion turns the knob −0.4 rad in 4 s (5 mm lead,
-# 0.32 mm of travel) with a 1 N wrench goal along the axis.
+# 0.32 mm of travel) with a wrench goal of −1 N along the axis (+z): the object presses into the thread.
 scenarios:
   - name: nominal
-    description: the task as shipped (−0.4 rad in 4 s, thread friction 0.002 N·m, 1 N preload, 1 N wrench goal)
+    description: the task as shipped (−0.4 rad in 4 s, thread friction 0.002 N·m, 1 N preload, wrench goal −1 N, pressing in)
     overrides: {}
 
   - name: long_turn
@@ -24,9 +24,9 @@ scenarios:
       object.environment.preload_n: 3.0
 
   - name: strong_push
-    description: wrench goal 2 N along the axis instead of 1 N (the fingers must carry it through friction)
+    description: wrench goal −2 N (press in twice as hard; gravity gives −0.785 N, the fingers carry the rest through friction)
     overrides:
-      motion.wrench.target_n: 2.0
+      motion.wrench.target_n: -2.0
 
   - name: slippery
     description: plant friction 0.3 (object and domes) while the controller assumes 0.8
@@ -61,34 +61,33 @@ scenarios:
       plant.sim.tactile.deflection_noise_m: 1.5e-5
       plant.sim.tactile.dropout_probability: 0.05
 
-  # The shipped wrench goal, +1 N along +z (the axis), asks the object to push its environment outward:
-  # the fingers lift the knob against the thread (≈ 1.8 N through friction, gravity included) while the
-  # description says "pressing it axially into the thread". These scenarios flip its sign, −1 N (gravity
-  # alone gives −0.785 N), to separate what the goal's sign costs from what the controller does.
-  - name: press_in
-    description: wrench goal −1 N (press into the thread) instead of +1 N
+  # Until commit 221215d the task's wrench goal was +1 N along +z: the object pushing its environment
+  # outward, the fingers lifting the knob against the thread (≈ 1.8 N through friction, gravity
+  # included). These scenarios keep that goal to show what it cost.
+  - name: pull_out
+    description: wrench goal +1 N (the task before 221215d; lifts the knob out of the thread)
     overrides:
-      motion.wrench.target_n: -1.0
+      motion.wrench.target_n: 1.0
 
-  - name: press_in_slippery_known
-    description: wrench goal −1 N; plant friction 0.3 and the controller told so
+  - name: pull_out_slippery_known
+    description: wrench goal +1 N; plant friction 0.3 and the controller told so
     overrides:
-      motion.wrench.target_n: -1.0
+      motion.wrench.target_n: 1.0
       object.friction: 0.3
       hand.fingers[*].fingertip.friction: 0.3
       controller.friction.mu: 0.3
 
-  - name: press_in_light_grip
-    description: wrench goal −1 N; 0.5 N grip
+  - name: pull_out_light_grip
+    description: wrench goal +1 N; 0.5 N grip
     overrides:
-      motion.wrench.target_n: -1.0
+      motion.wrench.target_n: 1.0
       initial_grasp.grip_force_n: 0.5
       controller.normal_force.target_n: 0.5
 
-  - name: press_in_poor_sensing
-    description: wrench goal −1 N; sensing as in poor_sensing
+  - name: pull_out_poor_sensing
+    description: wrench goal +1 N; sensing as in poor_sensing
     overrides:
-      motion.wrench.target_n: -1.0
+      motion.wrench.target_n: 1.0
       plant.sim.vision.rate_hz: 15.0
       plant.sim.vision.latency_s: 0.1
       plant.sim.vision.rotation_noise_rad: 0.01
