@@ -284,26 +284,28 @@ def cmd_run(args: argparse.Namespace) -> int:
         # Everything slow is built before the reset: on hardware the hand is live from the reset on.
         stage(f"building the {task.controller.kind} controller")
         controller = _make_controller(task, plant.joint_names)
-        stage(f"settling the initial grasp ({task.initial_grasp.settle_s:g} s)")
-        obs = plant.reset(seed=task.plant.seed)
-        if args.record_qp:
-            record = getattr(controller, "record_qp", None)
-            if record is None:
-                raise BackendMissing(
-                    "--record-qp needs the controller's record_qp hook, which it does not have."
-                )
-            record(Path(args.record_qp))
-        controller.reset(obs)
-        truth = getattr(plant, "truth", None)
-        T_wo0 = truth().T_wo if truth is not None else obs.object.T_wo
-        reference = make_reference(task, np.array(T_wo0))
-        bar = ProgressBar(task.name, enabled=not args.quiet)
         try:
-            summary, error = execute_run(
-                task, plant, controller, reference, out_dir, progress=bar, plots=not args.no_plots
-            )
-        finally:
-            bar.close()
+            stage(f"settling the initial grasp ({task.initial_grasp.settle_s:g} s)")
+            obs = plant.reset(seed=task.plant.seed)
+            if args.record_qp:
+                record = getattr(controller, "record_qp", None)
+                if record is None:
+                    raise BackendMissing(
+                        "--record-qp needs the controller's record_qp hook, which it does not have."
+                    )
+                record(Path(args.record_qp))
+            controller.reset(obs)
+            truth = getattr(plant, "truth", None)
+            T_wo0 = truth().T_wo if truth is not None else obs.object.T_wo
+            reference = make_reference(task, np.array(T_wo0))
+            bar = ProgressBar(task.name, enabled=not args.quiet)
+            try:
+                summary, error = execute_run(
+                    task, plant, controller, reference, out_dir, progress=bar, plots=not args.no_plots
+                )
+            finally:
+                bar.close()
+        finally:  # on every exit once the controller exists: Ctrl-C, errors, a completed run
             close = getattr(controller, "close", None)
             if close is not None:
                 close()  # writes the recorded QPs, if any
@@ -415,7 +417,10 @@ def cmd_bench_tick(args: argparse.Namespace) -> int:
     check_task(task, kinematics=False)
     bench_tick = _backend("qproll.bench_tick", "bench_tick", "qproll bench tick")
     result = _as_dict(bench_tick(task, solvers=args.solver or None, ticks=args.ticks))
-    print(json.dumps(result, indent=2, default=_jsonable))
+    format_table = _backend("qproll.bench_tick", "format_table", "qproll bench tick")
+    print(format_table(result))
+    if not args.json:
+        print(json.dumps(result, indent=2, default=_jsonable))
     _write_json(args.json, result)
     return EXIT_OK
 

@@ -16,11 +16,17 @@ The run ends, with a reason (:class:`EndReason`), when
 * the controller or the plant raises (``error``): the exception is kept in the result.
 
 Every completed tick is in the log whatever the reason, so a run folder can always be written.
+
+Garbage collection: everything built during setup (plant, controller, log) is long-lived, and a full
+collection walking it shows up as a millisecond tick. The loop collects once and then freezes the
+surviving objects (``gc.freeze``: the collector no longer scans them) before the first tick, and unfreezes
+them when the loop ends.
 """
 
 from __future__ import annotations
 
 import enum
+import gc
 import math
 import signal
 import threading
@@ -236,6 +242,8 @@ def run_loop(
     out_of_contact = np.zeros(log.arrays["in_contact"].shape[1], dtype=int)
     reason, message, error = EndReason.COMPLETED, "", None
     t_plant0 = plant.time
+    gc.collect()  # garbage made during setup would otherwise be frozen with the live objects
+    gc.freeze()
     w0 = clock()
     next_report = w0
     status_name = ""
@@ -283,6 +291,8 @@ def run_loop(
             reason, message = EndReason.INTERRUPTED, "interrupted by the user (Ctrl-C)"
         except Exception as e:  # the run folder is still written; the caller decides how to report
             reason, message, error = EndReason.ERROR, f"{type(e).__name__}: {e}", e
+        finally:
+            gc.unfreeze()  # the objects made during the run are the caller's to collect as usual
     wall_time = clock() - w0
     if progress is not None:
         progress(k, n_ticks, plant.time - t_plant0, wall_time, status_name)

@@ -200,6 +200,10 @@ class FakeController:
         self.n = len(task.hand.fingers)
         self.last_info = None
         self.k = 0
+        self.closed = False
+
+    def close(self) -> None:
+        self.closed = True
 
     def reset(self, obs: Observation) -> None:
         self.t0 = obs.t

@@ -63,6 +63,7 @@ def test_bench_tick_runs_or_says_it_is_missing(tmp_path, capsys):
         assert "qproll.bench_tick.bench_tick" in capsys.readouterr().err
     else:
         assert rc == 0 and json.loads(out.read_text())
+        assert "controller:solver" in capsys.readouterr().out  # the table, printed as well
 
 
 @pytest.mark.slow

@@ -26,8 +26,12 @@ def fake_backends(monkeypatch, fakes):
         made["plant"] = fakes.FakePlant(task, seed=task.plant.seed)
         return made["plant"]
 
+    def controller(task, names):
+        made["controller"] = fakes.FakeController(task)
+        return made["controller"]
+
     monkeypatch.setattr(cli, "_make_plant", plant)
-    monkeypatch.setattr(cli, "_make_controller", lambda task, names: fakes.FakeController(task))
+    monkeypatch.setattr(cli, "_make_controller", controller)
     return made
 
 
@@ -44,7 +48,30 @@ def test_run_writes_a_timestamped_folder_under_runs(tmp_path, monkeypatch, capsy
     out = capsys.readouterr()
     assert "SUCCESS" in out.out and "run folder" in out.out
     assert "fake_spin [" in out.err  # the progress line
-    assert fake_backends["plant"].closed
+    assert fake_backends["plant"].closed and fake_backends["controller"].closed
+
+
+@pytest.mark.parametrize("failure", [KeyboardInterrupt, RuntimeError])
+def test_controller_is_closed_when_the_run_stops_before_the_loop(
+    tmp_path, monkeypatch, fake_backends, failure
+):
+    """Ctrl-C or an error while the grasp settles: the controller is still closed (it writes the QP
+    recordings), and the plant."""
+    make_plant = cli._make_plant
+
+    def failing(task):
+        p = make_plant(task)
+
+        def reset(seed=None):
+            raise failure("settling failed")
+
+        p.reset = reset
+        return p
+
+    monkeypatch.setattr(cli, "_make_plant", failing)
+    rc = main(["run", str(FAKE_TASK), "--out", str(tmp_path / "r"), "--quiet", "--no-plots"])
+    assert rc == (cli.EXIT_INTERRUPTED if failure is KeyboardInterrupt else cli.EXIT_FAILED)
+    assert fake_backends["controller"].closed and fake_backends["plant"].closed
 
 
 def test_run_exit_code_when_the_criteria_fail(tmp_path, capsys, fake_backends):

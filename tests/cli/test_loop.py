@@ -136,3 +136,33 @@ def test_a_run_that_stops_at_once_still_writes_its_folder(fake_task, run_fake, f
     assert (on_disk["tracking_rms_rad"] is None) == (ticks == 0)
     assert (on_disk["tick_time_us"]["median"] is None) == (ticks == 0)
     assert len(list((out / "plots").glob("*.png"))) == (0 if ticks == 0 else 5)
+
+
+@pytest.mark.parametrize("fail_at_s", [None, 0.05])
+def test_setup_objects_are_frozen_during_the_ticks_and_unfrozen_after(fake_task, fakes, fail_at_s):
+    """gc.freeze() before the first tick (the controller sees a non-empty permanent generation at every
+    tick) and gc.unfreeze() after the loop, also when the controller raises."""
+    import gc
+
+    plant = fakes.FakePlant(fake_task)
+    obs = plant.reset()
+    kw = {} if fail_at_s is None else {"fail_at_s": fail_at_s}
+    ctl = fakes.FakeController(fake_task, **kw)
+    ctl.reset(obs)
+    frozen: list[int] = []
+    step = ctl.step
+
+    def counting_step(o):
+        frozen.append(gc.get_freeze_count())
+        return step(o)
+
+    ctl.step = counting_step
+    n = 20
+    log = RunLog.for_task(fake_task, n, list(plant.joint_names))
+    from qproll.cli import make_reference
+
+    assert gc.get_freeze_count() == 0
+    res = run_loop(plant, ctl, make_reference(fake_task, plant.truth().T_wo), log, fake_task, n)
+    assert res.end_reason is (EndReason.COMPLETED if fail_at_s is None else EndReason.ERROR)
+    assert frozen and min(frozen) > 0  # the plant, controller and log were frozen at every tick
+    assert gc.get_freeze_count() == 0
