@@ -214,18 +214,7 @@ def execute_run(
     log = RunLog.for_task(task, n_ticks, list(plant.joint_names))
     result = run_loop(plant, controller, reference, log, task, n_ticks, progress=progress)
     arrays = log.save(out_dir / "log.npz", dt_s=1.0 / rate)
-    meta = RunMeta(
-        task=task.name,
-        controller=task.controller.kind,
-        solver=task.controller.solver.name,
-        plant=task.plant.kind,
-        seed=task.plant.seed,
-        rate_hz=rate,
-        end_reason=result.end_reason.value,
-        message=result.message,
-        wall_time_s=result.wall_time_s,
-    )
-    summary = summarize(arrays, meta, task.success)
+    summary = summarize(arrays, RunMeta.for_run(task, result), task.success)
     write_summary(out_dir / "summary.json", summary)
     if plots:
         from qproll.plots import plot_run

@@ -391,18 +391,9 @@ def run_one(
         result = run_loop(plant, ctrl, reference, log, task, n_ticks)
         arrays = log.finish()
         arrays["dt_s"] = np.float64(1.0 / rate)
-        meta = RunMeta(
-            task=task.name,
-            controller=controller,
-            solver=task.controller.solver.name,
-            plant="sim",
-            seed=task.plant.seed,
-            rate_hz=rate,
-            end_reason=result.end_reason.value,
-            message=result.message,
-            wall_time_s=result.wall_time_s,
+        summary = summarize(
+            arrays, RunMeta.for_run(task, result, controller=controller, plant="sim"), task.success
         )
-        summary = summarize(arrays, meta, task.success)
         record.update({k: summary[k] for k in _KEEP})
         record.update(_diagnose(arrays, np.asarray(plant.index.joint_range)))
         record.update(_axis_force(arrays, task))

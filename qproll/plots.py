@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
 
 import matplotlib
@@ -26,6 +27,20 @@ from scipy.spatial.transform import Rotation
 from qproll.runlog import load_log
 
 _DPI = 110
+
+
+def _save(
+    fig: matplotlib.figure.Figure,
+    path: Path,
+    grid_axes: Iterable[matplotlib.axes.Axes] = (),
+    which: str = "major",
+) -> None:
+    """Grid the given axes, lay the figure out, write it to ``path`` and release it."""
+    for a in grid_axes:
+        a.grid(alpha=0.3, which=which)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
 
 
 def _cumulative_rotation(T: np.ndarray) -> np.ndarray:
@@ -79,11 +94,7 @@ def plot_tracking(log: dict, path: Path) -> None:
     ax2.set_ylabel("position error [mm]", color="C2")
     ax[2].set_xlabel("time [s]")
     ax[2].set_title("tracking error (measured vs desired)")
-    for a in ax:
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
+    _save(fig, path, ax)
 
 
 def plot_forces(log: dict, path: Path) -> None:
@@ -112,11 +123,7 @@ def plot_forces(log: dict, path: Path) -> None:
     ax[1].set_xlabel("time [s]")
     ax[1].set_title("friction-cone usage (1 = about to slip)")
     ax[1].legend(loc="best", fontsize=8)
-    for a in ax:
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
+    _save(fig, path, ax)
 
 
 def _dome_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -175,9 +182,7 @@ def plot_contacts(log: dict, path: Path) -> None:
         ax.tick_params(labelsize=7)
         if i == 0:
             ax.legend(loc="lower left", bbox_to_anchor=(-0.35, -0.25), fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _log_hist(ax, x_us: np.ndarray, color: str) -> None:
@@ -214,11 +219,7 @@ def plot_timing(log: dict, path: Path) -> None:
     ax[1].set_xlabel("tick time, read → write [µs] (log scale)")
     ax[1].set_title(f"tick time ({int(np.count_nonzero(log['deadline_miss']))} deadline misses)")
     ax[1].legend(fontsize=8)
-    for a in ax:
-        a.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
+    _save(fig, path, ax, which="both")
 
 
 def plot_joints(log: dict, path: Path) -> None:
@@ -238,11 +239,7 @@ def plot_joints(log: dict, path: Path) -> None:
         "servo error (the applied target differs from the commanded one only where the plant clamped it)"
     )
     ax[1].set_xlabel("time [s]")
-    for a in ax:
-        a.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
+    _save(fig, path, ax)
 
 
 def plot_run(run_dir: str | Path) -> list[Path]:

@@ -132,6 +132,24 @@ class RunMeta:
     message: str = ""
     wall_time_s: float = math.nan
 
+    @classmethod
+    def for_run(
+        cls, task: Any, result: Any, controller: str | None = None, plant: str | None = None
+    ) -> RunMeta:
+        """The meta of a run of ``task`` that ended with ``result`` (a :class:`qproll.loop.LoopResult`);
+        ``controller`` and ``plant`` default to the task's ``controller.kind`` and ``plant.kind``."""
+        return cls(
+            task=task.name,
+            controller=task.controller.kind if controller is None else controller,
+            solver=task.controller.solver.name,
+            plant=task.plant.kind if plant is None else plant,
+            seed=task.plant.seed,
+            rate_hz=task.loop.rate_hz,
+            end_reason=result.end_reason.value,
+            message=result.message,
+            wall_time_s=result.wall_time_s,
+        )
+
 
 class RunLog:
     """Preallocated per-tick buffers for ``n_ticks`` ticks of a hand with ``n_fingers`` and ``n_joints``.
