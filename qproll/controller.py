@@ -24,6 +24,7 @@ from typing import Protocol
 import numpy as np
 
 from qproll import lie, mechanics
+from qproll.anchor import PoseAnchor
 from qproll.config import TaskConfig
 from qproll.contact import tangent_basis
 from qproll.errors import QprollError
@@ -123,6 +124,7 @@ class _Base:
         self.wrench_goal_given = "wrench" in task.motion.model_fields_set
         self.gains = task.controller.gains
         self.motion: DesiredMotion | None = None
+        self.anchor = PoseAnchor()
         self.wrench_goal: WrenchGoal | None = None
         self.t0 = 0.0
         self.seq = 0
@@ -159,13 +161,27 @@ class _Base:
         self.t0 = obs.t
         if sensed.lost_contact:  # the anchor poses were not updated: do it for the start state
             self.kin.update(obs.joints.q)
-        self.motion = DesiredMotion(self.task.motion, self.sensing.T_wo.copy(), self.joint_axis)
+        s = self.sensing
+        self.motion = DesiredMotion(
+            self.task.motion, self.anchor.reset(s.T_wo, s.t_pose, obs.t), self.joint_axis
+        )
         w = self.task.motion.wrench
         self.wrench_goal = WrenchGoal(w.target_n, w.rate_n_per_s, self.axis_force())
         self.smoother.reset(obs.joints.q)
         self.dq_cmd[:] = 0.0
         self.seq = 0
         self.last_info = None
+
+    def update_anchor(self, t: float) -> None:
+        """Re-anchor the desired motion on the mean of the vision frames so far (:mod:`qproll.anchor`)
+        while fewer than its N frames are in; ``t`` is the observation time [s]."""
+        a, s = self.anchor, self.sensing
+        if not a.active:
+            return
+        a.advance(self._V_pred, t)
+        if s.t_pose > a.t_frame:
+            T0 = a.add(s.T_wo, s.t_pose, self._V_pred)
+            self.motion = DesiredMotion(self.task.motion, T0, self.joint_axis)
 
     def axis_force(self) -> float:
         """Measured e·(−F_ext) = e·(ΣF_i + F_g) [N]: the along-axis force on the environment."""
@@ -399,6 +415,7 @@ class QPController(_Base):
         info = TickInfo(QPStatus.OPTIMAL, solver=self.solver_name)
         self._t_now = obs.t
         sensed = self.sensing.update(obs)
+        self.update_anchor(obs.t)
         info.notes = tuple(sensed.notes)
         if self.seq == 0:
             info.notes = (*(n for n in (self.assembly_note, self.rates.note) if n), *info.notes)
@@ -547,6 +564,7 @@ class FeedforwardController(QPController):
         info = TickInfo(QPStatus.OPTIMAL, formulation="feedforward", solver="none")
         self._t_now = obs.t
         sensed = self.sensing.update(obs)
+        self.update_anchor(obs.t)
         info.notes = tuple(sensed.notes)
         if not sensed.ok:
             return self._hold(obs, sensed.hold_reasons, t_start, info)
@@ -572,6 +590,7 @@ class FeedforwardController(QPController):
         info.phases_s["solve"] = time.perf_counter() - t_start
         if not np.all(np.isfinite(dtheta)):
             return self._hold(obs, ["feedforward returned non-finite joint rates"], t_start, info)
+        self._V_pred[:] = self._V_des  # the object's motion for the anchor (open loop: as commanded)
         return self._command(obs, dtheta, info, t_start)
 
 

@@ -217,6 +217,11 @@ class GraspSensing:
         """Σ_i f_i, the sum of the contact forces on the object (world) [N]."""
         return np.einsum("nij,nj->i", self.kin.T_wa[:, :3, :3], self.F_a[:, 3:])
 
+    @property
+    def t_pose(self) -> float:
+        """Capture time of the object pose in use [s] (−∞ before the first valid frame)."""
+        return self._t_pose
+
     def pose_age(self, t: float) -> float:
         """Age of the object pose in use at time ``t`` [s]."""
         return t - self._t_pose
