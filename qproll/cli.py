@@ -507,7 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
     bt = bsub.add_parser("tick", help="time the controller's tick phases")
     bt.add_argument("task", metavar="TASK.yaml")
     bt.add_argument("--solver", action="append", metavar="NAME", help="solver to time (repeatable)")
-    bt.add_argument("--ticks", type=int, default=1000, metavar="N")
+    bt.add_argument("--ticks", type=int, default=3000, metavar="N")
     bt.add_argument("--json", metavar="FILE")
     bt.set_defaults(func=cmd_bench_tick)
     bs = bsub.add_parser("sim", help="time the simulated plant")
