@@ -424,26 +424,36 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def cmd_bench_solvers(args: argparse.Namespace) -> int:
-    """Forwards to ``qproll.bench_solvers.cli.main`` (the options after ``solvers`` are its own)."""
-    bench_main = _backend("qproll.bench_solvers.cli", "main", "qproll bench solvers")
+def _forward(module: str, what: str, args: argparse.Namespace) -> int:
+    """Hand the rest of the command line to ``module.main(argv)`` (a back end with its own parser)."""
+    back_end_main = _backend(module, "main", what)
     try:
-        rc = bench_main(list(args.rest))
-    except SystemExit as e:
+        rc = back_end_main(list(args.rest))
+    except SystemExit as e:  # its argument parser's --help or usage error
         if isinstance(e.code, str):
-            raise CliError(e.code.removeprefix("qproll bench solvers: ")) from None
+            raise CliError(e.code.removeprefix(f"{what}: ")) from None
         return EXIT_OK if e.code is None else int(e.code)
     return EXIT_OK if rc is None else int(rc)
 
 
+def cmd_bench_solvers(args: argparse.Namespace) -> int:
+    """Forwards to ``qproll.bench_solvers.cli.main`` (the options after ``solvers`` are its own)."""
+    return _forward("qproll.bench_solvers.cli", "qproll bench solvers", args)
+
+
+def cmd_bench_record_sets(args: argparse.Namespace) -> int:
+    """Forwards to ``qproll.bench_solvers.record.main``: regenerate the shipped QP sets."""
+    return _forward("qproll.bench_solvers.record", "qproll bench record-sets", args)
+
+
+def cmd_bench_hardware(args: argparse.Namespace) -> int:
+    """Forwards to ``hardware.bench.main``: loop timing against the emulated hand on 127.0.0.1."""
+    return _forward("hardware.bench", "qproll bench hardware", args)
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     """Forwards to ``qproll.compare.main`` (every option after ``compare`` is its own)."""
-    compare_main = _backend("qproll.compare", "main", "qproll compare")
-    try:
-        rc = compare_main(list(args.rest))
-    except SystemExit as e:  # its argument parser's --help or usage error
-        return EXIT_OK if e.code is None else int(e.code) if isinstance(e.code, int) else EXIT_INPUT
-    return EXIT_OK if rc is None else int(rc)
+    return _forward("qproll.compare", "qproll compare", args)
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
@@ -465,7 +475,7 @@ def cmd_emulate(args: argparse.Namespace) -> int:
 
 
 # Commands whose options belong to their back end (see main()).
-_FORWARDED = (("bench", "solvers"), ("compare",))
+_FORWARDED = (("bench", "solvers"), ("bench", "record-sets"), ("bench", "hardware"), ("compare",))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -526,6 +536,13 @@ def build_parser() -> argparse.ArgumentParser:
         "rest", nargs=argparse.REMAINDER, metavar="[SET ...] [--solvers ...] [--modes ...] [--out DIR]"
     )
     bq.set_defaults(func=cmd_bench_solvers)
+    for name, func, text in (
+        ("record-sets", cmd_bench_record_sets, "regenerate the shipped QP sets (problems/qpsets)"),
+        ("hardware", cmd_bench_hardware, "loop timing against the emulated hand: [timing] [N] [RT_PRIORITY]"),
+    ):
+        bf = bsub.add_parser(name, help=text, description=text, add_help=False)
+        bf.add_argument("rest", nargs=argparse.REMAINDER)
+        bf.set_defaults(func=func)
 
     c = sub.add_parser(
         "compare",
