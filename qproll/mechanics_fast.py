@@ -538,6 +538,21 @@ class RateSystemBuilder:
             self._r[:] = [t.radius_m for t in c.fingertips]
             self._set_object(surface, c.mass_kg, c.gravity_w, c.com_o, env)
 
+    def set_constants_from_state(self, state: GraspState) -> None:
+        """:meth:`set_constants` with the constant inputs of a grasp state (its surface, flexures,
+        fingertips, object inertia, gravity and environment joint)."""
+        fs = state.fingers
+        self.set_constants(
+            state.surface,
+            np.array([f.T_af0 for f in fs]),
+            np.array([f.K_spr for f in fs]),
+            [f.fingertip for f in fs],
+            state.mass_kg,
+            state.com_o,
+            state.gravity_w,
+            state.env,
+        )
+
     def _check(self, n: int, env: EnvironmentJoint) -> None:
         if n != self.n or env.k != self.k:
             raise InvalidInputError(
@@ -673,22 +688,11 @@ def bench(n_fingers: int = 3, ticks: int = 3000, env_kind: str = "hinge", seed: 
         com_o=np.array([0.002, 0.0, 0.001]),
         env=EnvironmentJoint(env_kind) if env_kind != "free" else None,
     )
-    fs = state.fingers
-    constants = (
-        state.surface,
-        np.array([f.T_af0 for f in fs]),
-        np.array([f.K_spr for f in fs]),
-        [f.fingertip for f in fs],
-        state.mass_kg,
-        state.com_o,
-        state.gravity_w,
-        state.env,
-    )
     builder = RateSystemBuilder(n, state.env.kind)
-    builder.set_constants(*constants)
+    builder.set_constants_from_state(state)
     interp = RateSystemBuilder(n, state.env.kind, backend="interpreted")
-    interp.set_constants(*constants)
-    arrays = [np.array([getattr(f, a) for f in fs]) for a in ("T_wa", "T_wf", "p_w", "n_w", "F_con")]
+    interp.set_constants_from_state(state)
+    arrays = [np.array([getattr(f, a) for f in state.fingers]) for a in ("T_wa", "T_wf", "p_w", "n_w", "F_con")]
     T_wo = state.T_wo.copy()
 
     def old():

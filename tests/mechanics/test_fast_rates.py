@@ -145,17 +145,7 @@ def test_build_arrays_matches_reference(kind: str) -> None:
         builder = RateSystemBuilder(n, kind, backend=backend)
         for surface in SURFACES:
             state = random_state(rng, n, kind, surface, ANGLES[2:5])
-            fs = state.fingers
-            builder.set_constants(
-                state.surface,
-                np.array([f.T_af0 for f in fs]),
-                np.array([f.K_spr for f in fs]),
-                [f.fingertip for f in fs],
-                state.mass_kg,
-                state.com_o,
-                state.gravity_w,
-                state.env,
-            )
+            builder.set_constants_from_state(state)
             terms, system = builder.build_arrays(state.T_wo, *stacked(state))
             assert_same_rates(terms, system, state)
 
