@@ -692,7 +692,9 @@ def bench(n_fingers: int = 3, ticks: int = 3000, env_kind: str = "hinge", seed: 
     builder.set_constants_from_state(state)
     interp = RateSystemBuilder(n, state.env.kind, backend="interpreted")
     interp.set_constants_from_state(state)
-    arrays = [np.array([getattr(f, a) for f in state.fingers]) for a in ("T_wa", "T_wf", "p_w", "n_w", "F_con")]
+    arrays = [
+        np.array([getattr(f, a) for f in state.fingers]) for a in ("T_wa", "T_wf", "p_w", "n_w", "F_con")
+    ]
     T_wo = state.T_wo.copy()
 
     def old():
