@@ -39,10 +39,11 @@ from qproll.grasp import EnvironmentJoint, GraspState, grasp_from_poses
 from qproll.lie import inv_pose, log_se3
 from qproll.mechanics import forward_rates
 from qproll.plant import Command
-from qproll.surfaces import Cylinder, Ellipsoid, Fingertip, Sphere, Surface
+from qproll.sensing import surface_from_task
+from qproll.surfaces import Fingertip
 from sim.plant import SimPlant, SimTruth
 
-__all__ = ["AnchorMotion", "ModelCheckReport", "MotionReport", "check_model", "default_motions", "surface_of"]
+__all__ = ["AnchorMotion", "ModelCheckReport", "MotionReport", "check_model", "default_motions"]
 
 
 @dataclass(frozen=True)
@@ -100,20 +101,6 @@ class ModelCheckReport(TypedDict):
     motions: list[MotionReport]
     hold_object_twist: dict[str, float]
     settings: dict[str, Any]
-
-
-def surface_of(task: TaskConfig) -> Surface:
-    """The task object's surface for the mechanics (cylinder, sphere, ellipsoid; a box has edges and is
-    not a smooth surface the rate equations cover)."""
-    shape = task.object.shape
-    if shape.type == "cylinder":
-        band = shape.usable_half_length_m if shape.usable_half_length_m is not None else shape.half_length_m
-        return Cylinder(shape.radius_m, -band, band)
-    if shape.type == "sphere":
-        return Sphere(shape.radius_m)
-    if shape.type == "ellipsoid":
-        return Ellipsoid(shape.semi_axes_m)
-    raise ValueError(f"the model check needs a smooth object; {shape.type!r} is not supported")
 
 
 def _characteristic_length(task: TaskConfig) -> float:
@@ -295,7 +282,7 @@ def _grasp_state(task: TaskConfig, plant: SimPlant, tr: SimTruth) -> GraspState:
     obj = task.object
     return grasp_from_poses(
         tr.T_wo,
-        surface_of(task),
+        surface_from_task(task),
         list(tr.T_wa),
         [f.T_af0.matrix() for f in task.hand.fingers],
         list(tr.T_wf),
