@@ -97,14 +97,19 @@ def _as_list(fns: Functions) -> list[ca.Function]:
     return [fns] if isinstance(fns, ca.Function) else list(fns)
 
 
-def _generate(fns: list[ca.Function], directory: str) -> Path:
-    """Write the C of ``fns`` (one translation unit) into ``directory``; returns the file."""
+def _generate(fns: list[ca.Function], directory: str, extra_c: str = "") -> Path:
+    """Write the C of ``fns`` (one translation unit), followed by ``extra_c``, into ``directory``; returns
+    the file."""
     c_name = "generated.c"  # the generator wants an identifier; the stem names the library
     gen = ca.CodeGenerator(c_name, {"with_header": False})
     for f in fns:
         gen.add(f)
     gen.generate(directory + os.sep)
-    return Path(directory) / c_name
+    path = Path(directory) / c_name
+    if extra_c:
+        with open(path, "a") as fh:
+            fh.write("\n" + extra_c)
+    return path
 
 
 def compile_or_reason(
@@ -114,6 +119,8 @@ def compile_or_reason(
     *,
     key: str | None = None,
     timeout_s: float = COMPILE_TIMEOUT_S,
+    extra_c: str = "",
+    link: tuple[str, ...] = (),
 ) -> tuple[Path | None, str]:
     """Compile ``fn`` (one Function, or several into one library) or find it in the cache; return
     (library path, note).
@@ -127,6 +134,9 @@ def compile_or_reason(
         key: what determines the generated code, if the caller knows it without generating it; the
             cache is then keyed by it instead of by the C source.
         timeout_s: limit of one compilation [s].
+        extra_c: hand-written C appended to the generated translation unit (e.g. a shim that calls the
+            generated functions); part of the cache key.
+        link: linker inputs placed after the source (libraries to link against); part of the key.
 
     The path is ``None`` when there is no C compiler or the compilation fails; the note then says why
     (for the caller's log; it starts with "no C compiler" in the first case).
@@ -137,15 +147,15 @@ def compile_or_reason(
     cc = find_compiler()
     if cc is None:
         return None, _no_compiler_reason()
-    command = " ".join((cc, *flags))
+    command = " ".join((cc, *flags, *link))
     with tempfile.TemporaryDirectory(prefix="qproll_codegen_") as tmp:
         c_file: Path | None = None
         if key is None:
             fns = _as_list(fn)
-            c_file = _generate(fns, tmp)
+            c_file = _generate(fns, tmp, extra_c)
             content = c_file.read_bytes()
         else:
-            content = key.encode()
+            content = key.encode() + extra_c.encode()
         stem = name or _as_list(fn)[0].name()
         digest = hashlib.sha256(content + ca.__version__.encode() + command.encode()).hexdigest()
         target = cache_dir() / f"{stem}_{digest[:16]}.so"
@@ -161,8 +171,8 @@ def compile_or_reason(
                     if target.is_file():  # built by another process while this one waited
                         return target, f"cached {target.name} (built concurrently)"
                     if c_file is None:
-                        c_file = _generate(_as_list(fn()), tmp)
-                    _compile(cc, flags, c_file, target, timeout_s)
+                        c_file = _generate(_as_list(fn()), tmp, extra_c)
+                    _compile(cc, flags, c_file, target, timeout_s, link)
                 finally:
                     lock_path.unlink(missing_ok=True)
         except subprocess.CalledProcessError as e:
@@ -173,13 +183,18 @@ def compile_or_reason(
     return target, f"compiled {target.name} in {time.perf_counter() - t0:.1f} s"
 
 
-def _compile(cc: str, flags: tuple[str, ...], c_file: Path, target: Path, timeout_s: float) -> None:
+def _compile(
+    cc: str, flags: tuple[str, ...], c_file: Path, target: Path, timeout_s: float, link: tuple[str, ...] = ()
+) -> None:
     """Compile into a temporary file next to ``target``, then rename it into place (atomic)."""
     fd, part = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
     os.close(fd)
     try:
         subprocess.run(
-            [cc, *flags, str(c_file), "-o", part, "-lm"], check=True, capture_output=True, timeout=timeout_s
+            [cc, *flags, str(c_file), "-o", part, *link, "-lm"],
+            check=True,
+            capture_output=True,
+            timeout=timeout_s,
         )
         os.replace(part, target)
     finally:

@@ -417,9 +417,12 @@ def cmd_bench_tick(args: argparse.Namespace) -> int:
 def cmd_bench_sim(args: argparse.Namespace) -> int:
     task = load_task(args.task)
     check_task(task, kinematics=False)
-    bench_sim = _backend("sim.bench", "bench_sim", "qproll bench sim")
-    result = _as_dict(bench_sim(task, seconds=args.seconds))
-    print(json.dumps(result, indent=2, default=_jsonable))
+    bench_plant = _backend("sim.bench", "bench_plant", "qproll bench sim")
+    format_table = _backend("sim.bench", "format_table", "qproll bench sim")
+    result = _as_dict(bench_plant(task, seconds=args.seconds))
+    print(format_table(result))
+    if not args.json:
+        print(json.dumps(result, indent=2, default=_jsonable))
     _write_json(args.json, result)
     return EXIT_OK
 

@@ -521,6 +521,9 @@ class SimConfig(Strict):
 
     timestep_s: PositiveFloat = 0.001
     integrator: Literal["implicitfast", "implicit", "RK4", "Euler"] = "implicitfast"
+    # MuJoCo's constraint solver. PGS: on these small grasps (a dozen constraint rows, ~30 dofs) the same
+    # trajectory as Newton for a third less work per step (docs/sim.md §Performance).
+    solver: Literal["PGS", "Newton", "CG"] = "PGS"
     contact_solref_s: PositiveFloat = 0.002
     tactile: TactileSensorConfig = Field(default_factory=TactileSensorConfig)
     vision: VisionSensorConfig = Field(default_factory=VisionSensorConfig)

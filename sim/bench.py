@@ -8,6 +8,7 @@ interpolated, so the anchors move tangentially and the domes roll the object.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 
@@ -20,7 +21,7 @@ from sim.flexure import make_flexure_backend
 from sim.grasp_init import solve_grasp_ik
 from sim.plant import SimPlant
 
-__all__ = ["RollingScript", "bench_sim", "main", "stiffness_is_stable"]
+__all__ = ["RollingScript", "bench_plant", "bench_sim", "main", "stiffness_is_stable"]
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -89,60 +90,105 @@ def bench_sim(
     sensors: bool = True,
     tick_s: float | None = None,
     flexure_backend: str = "auto",
+    windows: int = 5,
 ) -> dict:
     """Real-time factor of the plant alone (no controller) under :class:`RollingScript` targets.
 
     Per control tick (``tick_s``, default 1/loop.rate_hz): ``write`` the scripted target, ``step``, and
     (with ``sensors``) ``read`` the observation. The script is precomputed, so it costs only a table
-    look-up. Returns simulated seconds, wall seconds, ``real_time_factor`` (simulated time per wall-clock
-    second), the same per CPU second of this process (``real_time_factor_cpu``, steadier on a shared
-    machine), µs per physics step, the same for the physics alone (``mj_step`` + flexure law) measured
-    right after (a reference on a loaded machine), and the MuJoCo warnings seen. ``flexure_backend`` as in
-    :class:`~sim.plant.SimPlant`.
+    look-up. The ``seconds`` of simulated time are timed in ``windows`` equal windows: on a shared machine
+    a neighbour's burst then spoils one window, not the figure.
+
+    Returns: simulated seconds and wall seconds (all windows); ``real_time_factor``, the median over the
+    windows of simulated time per wall-clock second, with ``real_time_factor_best`` and the per-window
+    list; the same per CPU second of this process (``real_time_factor_cpu``); µs per physics step (median
+    window); the physics alone (``mj_step`` with the flexure law) measured right after on a copy of the
+    state, as a reference for the machine's speed at that moment (``us_per_bare_mj_step``,
+    ``bare_real_time_factor``); the flexure backend and constraint solver; and the MuJoCo warnings seen.
+    ``flexure_backend`` as in :class:`~sim.plant.SimPlant`.
     """
     plant = SimPlant(task, sensors=sensors, flexure_backend=flexure_backend)
     plant.reset()
     script = RollingScript(plant)
     tick = tick_s if tick_s is not None else 1.0 / task.loop.rate_hz
     n_ticks = max(1, round(seconds / tick))
+    windows = max(1, min(windows, n_ticks))
     targets = np.array([script(k * tick) for k in range(n_ticks)])
     dq = np.zeros(targets.shape[1])
+    dt = plant.model.opt.timestep
     t_sim0 = plant.time
-    w0, c0 = time.perf_counter(), time.process_time()
-    for k in range(n_ticks):
-        plant.write(Command(t=plant.time, q_des=targets[k], dq_des=dq))
-        plant.step(tick)
-        if sensors:
-            plant.read()
-    wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+    rtf, rtf_cpu, us_step = [], [], []
+    bounds = np.linspace(0, n_ticks, windows + 1).round().astype(int)
+    wall = cpu = 0.0
+    for a, b in itertools.pairwise(bounds):
+        t_a = plant.time
+        w0, c0 = time.perf_counter(), time.process_time()
+        for k in range(a, b):
+            plant.write(Command(t=plant.time, q_des=targets[k], dq_des=dq))
+            plant.step(tick)
+            if sensors:
+                plant.read()
+        w, c = time.perf_counter() - w0, time.process_time() - c0
+        wall, cpu = wall + w, cpu + c
+        sim = plant.time - t_a
+        rtf.append(sim / w)
+        rtf_cpu.append(sim / c if c > 0 else math.inf)
+        us_step.append(1e6 * w * dt / sim)
     sim_s = plant.time - t_sim0
-    steps = round(sim_s / plant.model.opt.timestep)
-    # Reference on the same machine at the same moment: the physics alone (mj_step + the flexure law,
+    # Reference on the same machine at the same moment: the physics alone (mj_step with the flexure law,
     # which keeps the grasp), on a copy of the state.
     m, d = plant.model, mujoco.MjData(plant.model)
     mujoco.mj_copyData(d, m, plant.data)
-    idx = plant.index
-    flex = make_flexure_backend(idx.K, idx.flex_qpos_adr, idx.flex_dof_adr, plant.flexure.name)
-    flex.bind(d.qpos, d.qfrc_applied)
-    flex()
     w1 = time.perf_counter()
-    for _ in range(1000):
-        mujoco.mj_step(m, d)
+    if plant.flexure_mode == "plugin":
+        mujoco.mj_step(m, d, 1000)
+    else:
+        idx = plant.index
+        flex = make_flexure_backend(idx.K, idx.flex_qpos_adr, idx.flex_dof_adr, plant.flexure_mode)
+        flex.bind(d.qpos, d.qfrc_applied)
         flex()
+        w1 = time.perf_counter()
+        for _ in range(1000):
+            mujoco.mj_step(m, d)
+            flex()
     bare = (time.perf_counter() - w1) / 1000
     return {
         "task": task.name,
         "sensors": sensors,
-        "flexure_backend": plant.flexure.name,
+        "flexure_backend": plant.flexure_mode,
+        "solver": task.plant.sim.solver,
+        "timestep_s": dt,
+        "tick_s": tick,
         "simulated_s": sim_s,
         "wall_s": wall,
-        "real_time_factor": sim_s / wall,
+        "real_time_factor": float(np.median(rtf)),
+        "real_time_factor_best": max(rtf),
+        "real_time_factor_windows": rtf,
         "cpu_s": cpu,
-        "real_time_factor_cpu": sim_s / cpu,
-        "us_per_physics_step": 1e6 * wall / max(steps, 1),
+        "real_time_factor_cpu": float(np.median(rtf_cpu)),
+        "us_per_physics_step": float(np.median(us_step)),
         "us_per_bare_mj_step": 1e6 * bare,
         "bare_real_time_factor": m.opt.timestep / bare,
         "warnings": plant.warnings(),
+    }
+
+
+def bench_plant(
+    task: TaskConfig, seconds: float = 5.0, flexure_backend: str = "auto", windows: int = 5
+) -> dict:
+    """:func:`bench_sim` without and with the sensor models; ``real_time_factor`` maps
+    ``without_sensors`` / ``with_sensors`` to the two figures, and the two full results are kept under
+    the same names."""
+    runs = {
+        f"{'with' if sensors else 'without'}_sensors": bench_sim(
+            task, seconds, sensors, flexure_backend=flexure_backend, windows=windows
+        )
+        for sensors in (False, True)
+    }
+    return {
+        "task": task.name,
+        "real_time_factor": {k: r["real_time_factor"] for k, r in runs.items()},
+        **runs,
     }
 
 
@@ -182,6 +228,22 @@ def stiffness_is_stable(
     return True
 
 
+def format_table(result: dict) -> str:
+    """A :func:`bench_plant` result as a small text table."""
+    lines = [
+        f"{'task':20s} {'sensors':8s} {'flexure':8s} {'solver':7s} {'RTF':>6s} {'best':>6s} {'RTF/cpu':>8s} "
+        f"{'µs/step':>8s} {'physics µs':>11s}"
+    ]
+    for key in ("without_sensors", "with_sensors"):
+        r = result[key]
+        lines.append(
+            f"{r['task']:20s} {r['sensors']!s:8s} {r['flexure_backend']:8s} {r['solver']:7s} "
+            f"{r['real_time_factor']:6.1f} {r['real_time_factor_best']:6.1f} {r['real_time_factor_cpu']:8.1f} "
+            f"{r['us_per_physics_step']:8.1f} {r['us_per_bare_mj_step']:11.1f} {r['warnings'] or ''}"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m sim.bench problems/*.yaml``: real-time factors with and without sensors, per task."""
     import argparse
@@ -191,20 +253,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim.bench", description=main.__doc__)
     ap.add_argument("tasks", nargs="+")
     ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--flexure-backend", default="auto", choices=["auto", "compiled", "numpy"])
+    ap.add_argument("--flexure-backend", default="auto", choices=["auto", "plugin", "compiled", "numpy"])
     args = ap.parse_args(argv)
-    print(
-        f"{'task':20s} {'sensors':8s} {'flexure':9s} {'RTF':>6s} {'RTF/cpu':>8s} {'µs/step':>8s} {'physics µs':>11s}"
-    )
     for path in args.tasks:
-        task = load_task(path)
-        for sensors in (False, True):
-            r = bench_sim(task, args.seconds, sensors, flexure_backend=args.flexure_backend)
-            print(
-                f"{r['task']:20s} {sensors!s:8s} {r['flexure_backend']:9s} {r['real_time_factor']:6.1f} "
-                f"{r['real_time_factor_cpu']:8.1f} "
-                f"{r['us_per_physics_step']:8.1f} {r['us_per_bare_mj_step']:11.1f} {r['warnings'] or ''}"
-            )
+        print(format_table(bench_plant(load_task(path), args.seconds, args.flexure_backend)))
     return 0
 
 

@@ -312,6 +312,11 @@ def build_spec(task: TaskConfig) -> mujoco.MjSpec:
         "RK4": mujoco.mjtIntegrator.mjINT_RK4,
         "Euler": mujoco.mjtIntegrator.mjINT_EULER,
     }[simc.integrator]
+    spec.option.solver = {
+        "PGS": mujoco.mjtSolver.mjSOL_PGS,
+        "Newton": mujoco.mjtSolver.mjSOL_NEWTON,
+        "CG": mujoco.mjtSolver.mjSOL_CG,
+    }[simc.solver]
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = IMPRATIO
     solref = [simc.contact_solref_s, 1.0]
@@ -356,12 +361,26 @@ def build_spec(task: TaskConfig) -> mujoco.MjSpec:
     return spec
 
 
-def build_model(task: TaskConfig) -> tuple[mujoco.MjModel, SceneIndex]:
-    """Compile the task's scene and index it."""
+def build_model(task: TaskConfig, flexure_plugin: bool = False) -> tuple[mujoco.MjModel, SceneIndex]:
+    """Compile the task's scene and index it.
+
+    With ``flexure_plugin`` the fingertips carry the ``qproll.flexure`` engine plugin
+    (:mod:`sim.flexure_plugin`, which must be loaded): the flexure law then acts inside ``mj_step``.
+    Without it the scene has no flexure stiffness and the caller applies the law (:mod:`sim.flexure`).
+    """
     spec = build_spec(task)
     hand_joint_names = tuple(a.target for a in spec.actuators)
+    if flexure_plugin:
+        from sim.flexure_plugin import attach_flexure_plugin
+
+        fingers = task.hand.fingers
+        K = np.array([f.flexure.stiffness.K() for f in fingers])
+        attach_flexure_plugin(spec, [f"{f.name}_tip" for f in fingers], K, "object")
     model = spec.compile()
-    return model, _index(model, task, hand_joint_names)
+    index = _index(model, task, hand_joint_names)
+    if flexure_plugin and np.any(model.body_user[index.tip_body, 36] != index.object_body):
+        raise RuntimeError("qproll.flexure: the object body id stored with the fingertips is wrong")
+    return model, index
 
 
 def _ro(a) -> np.ndarray:

@@ -193,9 +193,10 @@ class NumpyFlexure:
 # casadi backend, generated C
 
 
-def _casadi_function(n: int):
-    """casadi Function of n fingers: inputs q_i (6) for each finger and K (36n, column-major per
-    finger); outputs τ_i (6) for each finger, F (6n) and pose (12n: R column-major, then s)."""
+def _casadi_function(n: int, name: str | None = None):
+    """casadi Function of n fingers (named ``name``, default ``qproll_flexure<n>``): inputs q_i (6) for
+    each finger and K (36n, column-major per finger); outputs τ_i (6) for each finger, F (6n) and pose
+    (12n: R column-major, then s)."""
     import casadi as ca
 
     qs = [ca.SX.sym(f"q{i}", 6) for i in range(n)]
@@ -234,7 +235,7 @@ def _casadi_function(n: int):
         taus.append(tau)
         Fs.append(F)
         poses.append(ca.vertcat(ca.reshape(R, 9, 1), s))
-    return ca.Function(f"qproll_flexure{n}", [*qs, Ks], [*taus, ca.vertcat(*Fs), ca.vertcat(*poses)])
+    return ca.Function(name or f"qproll_flexure{n}", [*qs, Ks], [*taus, ca.vertcat(*Fs), ca.vertcat(*poses)])
 
 
 # -O3: the law runs every physics step and compiles in well under a second

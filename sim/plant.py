@@ -1,10 +1,12 @@
 """SimPlant: the MuJoCo plant behind :class:`qproll.plant.Plant`.
 
-Per physics step (``step``): one ``mj_step``, then the flexure law of the new state (:mod:`sim.flexure`,
-written straight into ``qfrc_applied`` for the next step), the slip integral, and — only when a sensor
-frame is due — the true tactile state handed to the sensor models (:mod:`sim.sensors`). Contact data
-(points, normals, forces) come from the step's collision pass, i.e. from the state at the start of the
-step (one physics step, 1 ms, behind the poses). :meth:`SimPlant.truth` recomputes everything
+Per physics step: one ``mj_step`` with the flexure law and the slip integral inside it (the engine
+plugin of :mod:`sim.flexure_plugin`), so ``step`` hands MuJoCo all the physics steps up to the next
+sensor frame in one call; at a frame, the true tactile state goes to the sensor models
+(:mod:`sim.sensors`). Without a C compiler the plant falls back to a Python loop that applies the law
+after each ``mj_step`` (:mod:`sim.flexure`, into ``qfrc_applied`` for the next step) and integrates the
+slip; the physics is the same. Contact data (points, normals, forces) come from the step's collision
+pass, i.e. from the state at the start of the step (one physics step, 1 ms, behind the poses). :meth:`SimPlant.truth` recomputes everything
 consistently from the current state on a scratch copy, so calling it never changes the simulation.
 
 Frames and signs are those of :mod:`qproll.plant`: the tactile wrench is the wrench the fingertip applies
@@ -23,6 +25,7 @@ from qproll.config import TaskConfig
 from qproll.plant import Command, CommandMode, Observation
 from sim.build import build_model
 from sim.flexure import make_flexure_backend
+from sim.flexure_plugin import load_flexure_plugin, plugin_state
 from sim.grasp_init import place_grasp
 from sim.sensors import SensorSuite
 
@@ -100,10 +103,13 @@ class SimPlant:
     Args:
         task: the task (hand, object, environment, plant settings).
         seed: seed of the sensor noise (default ``task.plant.seed``); ``reset(seed)`` can change it.
-        flexure_backend: ``"auto"`` (compiled C when possible), ``"compiled"`` or ``"numpy"``.
+        flexure_backend: where the flexure law runs: ``"auto"`` (the engine plugin when it can be built,
+            else ``"compiled"``, else ``"numpy"``), ``"plugin"`` (inside ``mj_step``), or ``"compiled"``
+            / ``"numpy"`` (from Python after each step; C or numpy). ``flexure_mode`` says which is used.
         sensors: false never samples the sensor models (observations then carry only the encoders; the
             tactile and vision readings stay invalid and stale) — for benchmarking the plant alone.
-        track_slip: integrate the slip measure every physics step (costs a contact scan per step).
+        track_slip: integrate the slip measure every physics step on the Python path (a contact scan per
+            step); the plugin always integrates it.
     """
 
     def __init__(
@@ -115,24 +121,48 @@ class SimPlant:
         track_slip: bool = True,
     ):
         self.task = task
-        self.model, self.index = build_model(task)
+        self._plugin = False
+        if flexure_backend in ("auto", "plugin"):
+            self._plugin, note = load_flexure_plugin()
+            if not self._plugin and flexure_backend == "plugin":
+                raise RuntimeError(f"the flexure plugin is not available: {note}")
+        self.model, self.index = build_model(task, flexure_plugin=self._plugin)
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)
         idx = self.index
         self._seed = task.plant.seed if seed is None else seed
         self._use_sensors = sensors
         self._track_slip = track_slip
-        self.flexure = make_flexure_backend(idx.K, idx.flex_qpos_adr, idx.flex_dof_adr, flexure_backend)
-        self.flexure.bind(self.data.qpos, self.data.qfrc_applied)
+        # The Python law: the force itself on the Python path; with the plugin only the readings (F_f0,
+        # T_f0f) for the sensors and truth(), its generalised force going to a private buffer.
+        self.flexure = make_flexure_backend(
+            idx.K, idx.flex_qpos_adr, idx.flex_dof_adr, "auto" if self._plugin else flexure_backend
+        )
+        self.flexure.bind(self.data.qpos, np.zeros(self.model.nv) if self._plugin else self.data.qfrc_applied)
+        self.flexure_mode = "plugin" if self._plugin else self.flexure.name
+        # with the plugin: its slip integral and the last step's contact state, views into plugin_state
+        self._slip_state = None
+        if self._plugin:
+            self._slip_state, self._contact_present, self._contact_normal_w = plugin_state(
+                self.model, self.data, idx.tip_body
+            )
         n = idx.n_fingers
         self._dt = float(self.model.opt.timestep)
         margin = task.hand.joint_limits.position_margin_rad
         self._q_lo = idx.joint_range[:, 0] + margin
         self._q_hi = idx.joint_range[:, 1] - margin
         self._dq_max = task.hand.joint_limits.max_velocity_rad_s
-        self._kd_over_kp = idx.kd / idx.kp
-        self._q_des = np.zeros(len(idx.joint_names))
-        self._dq_des = np.zeros(len(idx.joint_names))
+        nj = len(idx.joint_names)
+        # Applied targets (q_des; dq_des) as one 2×nj array, so clamping and the servo law are a few
+        # numpy calls per tick: ctrl = q_des + (kd/kp) dq_des = A · (q_des, dq_des).
+        self._des = np.zeros((2, nj))
+        self._q_des, self._dq_des = self._des[0], self._des[1]
+        self._cmd = np.zeros((2, nj))  # the incoming command, clamped in place
+        self._cmd_flat = self._cmd.reshape(-1)
+        self._lo = np.stack([self._q_lo, np.full(nj, -self._dq_max)])
+        self._hi = np.stack([self._q_hi, np.full(nj, self._dq_max)])
+        self._servo_A = np.hstack([np.eye(nj), (idx.kd / idx.kp) * np.eye(nj)])
+        self._des_flat = self._des.reshape(-1)
         ids = np.asarray(idx.actuator_id)
         # the servos are added in joint order, so their controls are one contiguous slice (a view)
         if not np.array_equal(ids, np.arange(ids[0], ids[0] + ids.size)):
@@ -140,6 +170,8 @@ class SimPlant:
         self._ctrl = self.data.ctrl[ids[0] : ids[0] + ids.size]
         # Preallocated per-finger buffers for the true tactile state.
         self._T_af = np.tile(np.eye(4), (n, 1, 1))
+        self._R_af0 = np.ascontiguousarray(idx.T_af0[:, :3, :3])
+        self._p_af0 = np.ascontiguousarray(idx.T_af0[:, :3, 3])
         self._nu_f = np.zeros((n, 3))
         self._nu_f[:, 2] = 1.0
         self._in_contact = np.zeros(n, dtype=bool)
@@ -193,6 +225,8 @@ class SimPlant:
         self._hold_q = None
         self._apply_ctrl()
         self._slip = [0.0] * idx.n_fingers
+        if self._slip_state is not None:
+            self._slip_state[:] = 0.0
         self.sensors = SensorSuite.from_task(self.task, np.random.default_rng(self._seed))
         self.flexure()
         self._sample_sensors()
@@ -213,46 +247,79 @@ class SimPlant:
         applied command with the interventions listed."""
         q_des = np.asarray(command.q_des, dtype=float)
         dq_des = np.asarray(command.dq_des, dtype=float)
-        nj = len(self.index.joint_names)
+        nj = self._q_des.size
         notes: list[str] = list(command.interventions)
         if q_des.shape != (nj,) or dq_des.shape != (nj,):
             raise ValueError(
                 f"command needs q_des and dq_des of shape ({nj},), got {q_des.shape}, {dq_des.shape}"
             )
+        cmd, flat = self._cmd, self._cmd_flat
+        cmd[0] = q_des
+        cmd[1] = dq_des
         # One check for both: a NaN or inf anywhere (or an absurd |x| > 1e150) makes this non-finite.
-        if command.mode is CommandMode.HOLD or not math.isfinite(q_des.dot(q_des) + dq_des.dot(dq_des)):
+        if command.mode is CommandMode.HOLD or not math.isfinite(flat.dot(flat)):
             if command.mode is not CommandMode.HOLD:
                 notes.append("non-finite command replaced by HOLD")
             if self._hold_q is None:
                 self._hold_q = self._q_des.copy()
-            q_app, dq_app, mode = self._hold_q.copy(), np.zeros(nj), CommandMode.HOLD
+            self._q_des[:] = self._hold_q
+            self._dq_des[:] = 0.0
+            mode = CommandMode.HOLD
         else:
             self._hold_q = None
-            q_app = np.minimum(np.maximum(q_des, self._q_lo), self._q_hi)
-            dq_app = np.minimum(np.maximum(dq_des, -self._dq_max), self._dq_max)
-            # bytewise comparison: ~0.1 µs, where numpy's elementwise test costs a few µs
-            if q_app.tobytes() != q_des.tobytes():
-                for k in np.flatnonzero(q_app != q_des):
+            raw = flat.tobytes()
+            np.maximum(cmd, self._lo, out=cmd)
+            np.minimum(cmd, self._hi, out=cmd)
+            # bytewise comparison: ~0.3 µs, where an elementwise test costs a few µs
+            if flat.tobytes() != raw:
+                for k in np.flatnonzero(cmd[0] != q_des):
                     notes.append(
-                        f"{self.index.joint_names[k]}: q_des {q_des[k]:.4f} clamped to {q_app[k]:.4f}"
+                        f"{self.index.joint_names[k]}: q_des {q_des[k]:.4f} clamped to {cmd[0, k]:.4f}"
                     )
-            if dq_app.tobytes() != dq_des.tobytes():
-                for k in np.flatnonzero(dq_app != dq_des):
+                for k in np.flatnonzero(cmd[1] != dq_des):
                     notes.append(
-                        f"{self.index.joint_names[k]}: dq_des {dq_des[k]:.4f} clamped to {dq_app[k]:.4f}"
+                        f"{self.index.joint_names[k]}: dq_des {dq_des[k]:.4f} clamped to {cmd[1, k]:.4f}"
                     )
+            self._des[:] = cmd
             mode = command.mode
-        self._q_des[:] = q_app
-        self._dq_des[:] = dq_app
         self._apply_ctrl()
+        applied = self._des.copy()
         return Command(
-            t=command.t, q_des=q_app, dq_des=dq_app, mode=mode, seq=command.seq, interventions=notes
+            t=command.t, q_des=applied[0], dq_des=applied[1], mode=mode, seq=command.seq, interventions=notes
         )
 
     def step(self, duration_s: float) -> None:
         """Integrate round(duration/timestep) physics steps (at least one)."""
-        m, d = self.model, self.data
         n = max(1, round(duration_s / self._dt))
+        if self._plugin:
+            self._step_native(n)
+        else:
+            self._step_python(n)
+
+    @property
+    def slip_m(self) -> np.ndarray:
+        """Accumulated slip per finger since reset [m] (see :class:`SimTruth`)."""
+        return np.array(self._slip_state if self._slip_state is not None else self._slip)
+
+    def _step_native(self, n: int) -> None:
+        """n physics steps with the law inside mj_step: one call per stretch between sensor frames."""
+        m, d = self.model, self.data
+        sensors = self.sensors if self._use_sensors else None
+        if sensors is None:
+            mujoco.mj_step(m, d, n)
+            return
+        dt = self._dt
+        while n > 0:
+            # steps until the first step that ends at or after the next frame time (the Python path
+            # samples after that step too); the margin absorbs rounding of t/dt
+            k = min(n, max(1, math.ceil((sensors.next_due_s - d.time) / dt - 1e-6)))
+            mujoco.mj_step(m, d, k)
+            n -= k
+            if d.time >= sensors.next_due_s:
+                self._sample_sensors()
+
+    def _step_python(self, n: int) -> None:
+        m, d = self.model, self.data
         flex = self.flexure
         slip = self._track_slip
         sensors = self.sensors if self._use_sensors else None
@@ -273,43 +340,53 @@ class SimPlant:
 
     def _apply_ctrl(self) -> None:
         # τ = kp(q_des − q) + kd(dq_des − dq) = kp(q_des + (kd/kp) dq_des − q) − kd dq.
-        self._ctrl[:] = self._q_des + self._kd_over_kp * self._dq_des
+        np.dot(self._servo_A, self._des_flat, out=self._ctrl)
 
     def _scan_contacts(self, d: mujoco.MjData) -> None:
-        """Fill ν_f and the contact flags from ``d``'s contact list (deepest dome–object contact)."""
-        idx = self.index
+        """Fill ν_f and the contact flags (deepest dome–object contact of the last step): from the
+        plugin's contact state, or from ``d``'s contact list on the Python path."""
+        if not self._plugin:
+            self._scan_contact_list(d)
+            return
+        present = self._contact_present > 0.5
+        self._in_contact[:] = present
+        if present.any():
+            R_wf = d.xmat[self.index.tip_body].reshape(-1, 3, 3)
+            nu = np.matmul(R_wf.transpose(0, 2, 1), self._contact_normal_w[:, :, None])[:, :, 0]
+            self._nu_f[present] = nu[present]
+
+    def _scan_contact_list(self, d: mujoco.MjData) -> None:
         self._in_contact[:] = False
-        ncon = d.ncon
-        if ncon == 0:
+        if d.ncon == 0:
             return
         con = d.contact
-        geom, dist, frame = con.geom, con.dist, con.frame
-        gf, go = idx.geom_finger, idx.geom_is_object
-        depth = np.full(idx.n_fingers, np.inf)
-        for c in range(ncon):
-            g1, g2 = geom[c]
-            i = gf[g1] if gf[g1] >= 0 else gf[g2]
-            if i < 0 or not (go[g1] or go[g2]) or dist[c] >= depth[i]:
-                continue
-            depth[i] = dist[c]
-            self._in_contact[i] = True
-            nrm = frame[c, :3]
+        pf, dome = self._pair_dict, self.index.dome_geom
+        # Python scalars and a dict: a frame has a handful of contacts, and numpy's per-element access
+        # would dominate.
+        best: dict[int, tuple[float, int, bool]] = {}
+        for c, ((g1, g2), dist) in enumerate(zip(con.geom.tolist(), con.dist.tolist(), strict=True)):
+            i = pf.get((g1, g2))
+            if i is not None and (i not in best or dist < best[i][0]):
+                best[i] = (dist, c, g1 == dome[i])
+        frame, xmat, tip = con.frame, d.xmat, self.index.tip_body
+        for i, (_, c, dome_is_geom1) in best.items():
             # The contact normal points from geom1 to geom2; ν points from the dome into the object.
-            nu_w = nrm if gf[g1] >= 0 else -nrm
-            R_wf = d.xmat[idx.tip_body[i]].reshape(3, 3)
-            self._nu_f[i] = R_wf.T @ nu_w
+            nrm = frame[c, :3]
+            self._nu_f[i] = xmat[tip[i]].reshape(3, 3).T @ (nrm if dome_is_geom1 else -nrm)
+            self._in_contact[i] = True
 
     def _update_T_af(self) -> None:
         f = self.flexure
         T = self._T_af
-        T0 = self.index.T_af0
-        T[:, :3, :3] = T0[:, :3, :3] @ f.R_f0f
-        T[:, :3, 3] = np.einsum("nij,nj->ni", T0[:, :3, :3], f.s_f0f) + T0[:, :3, 3]
+        T[:, :3, :3] = np.matmul(self._R_af0, f.R_f0f)
+        T[:, :3, 3] = np.matmul(self._R_af0, f.s_f0f[:, :, None])[:, :, 0] + self._p_af0
 
     def _sample_sensors(self) -> None:
         if self.sensors is None or not self._use_sensors:
             return
         d, idx = self.data, self.index
+        if self._plugin:
+            self.flexure()  # the readings of the current state (the plugin keeps none)
         self._scan_contacts(d)
         self._update_T_af()
         T = self._T_wo
@@ -361,6 +438,8 @@ class SimPlant:
         T_af = np.tile(np.eye(4), (n, 1, 1))
         T_af[:, :3, :3] = np.einsum("nji,njk->nik", R_wa, T_wf[:, :3, :3])
         T_af[:, :3, 3] = np.einsum("nji,nj->ni", R_wa, T_wf[:, :3, 3] - p_wa)
+        if self._plugin:
+            self.flexure()  # F_f0 of the current state (on the Python path it is already current)
         F_f0 = self.flexure.F_f0.copy()
         # {f0} → {w}: F_w = (R m + p × R f, R f) for T_wf0 = (R, p)
         T_wf0 = np.einsum("nij,njk->nik", T_wa, idx.T_af0)
@@ -420,7 +499,7 @@ class SimPlant:
             F_con_w=F_con_w,
             F_con_a=F_con_a,
             penetration_m=pen,
-            slip_m=np.array(self._slip),
+            slip_m=self.slip_m,
         )
 
     def _env_q(self, d: mujoco.MjData) -> np.ndarray:

@@ -40,8 +40,11 @@ def test_bench_sim(tmp_path):
     out = tmp_path / "sim.json"
     assert main(["bench", "sim", str(TASK), "--seconds", "0.2", "--json", str(out)]) == 0
     r = json.loads(out.read_text())
-    assert r["task"] == "cylinder_spin" and r["simulated_s"] == pytest.approx(0.2, abs=0.01)
-    assert r["real_time_factor"] > 0
+    assert r["task"] == "cylinder_spin"
+    assert set(r["real_time_factor"]) == {"without_sensors", "with_sensors"}
+    for key, sensors in (("without_sensors", False), ("with_sensors", True)):
+        assert r[key]["sensors"] is sensors and r[key]["simulated_s"] == pytest.approx(0.2, abs=0.01)
+        assert r["real_time_factor"][key] == r[key]["real_time_factor"] > 0
 
 
 def test_bench_solvers_forwards_its_options(tmp_path):

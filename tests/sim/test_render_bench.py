@@ -30,9 +30,13 @@ def test_offscreen_png(tmp_path):
 
 @pytest.mark.parametrize("sensors", [False, True])
 def test_bench_reports_a_real_time_factor(sensors):
-    r = bench_sim(load_task(PROBLEMS / "cylinder_spin.yaml"), seconds=0.2, sensors=sensors)
+    r = bench_sim(load_task(PROBLEMS / "cylinder_spin.yaml"), seconds=0.2, sensors=sensors, windows=4)
     assert r["simulated_s"] == pytest.approx(0.2, abs=1e-9)
-    assert r["real_time_factor"] == pytest.approx(r["simulated_s"] / r["wall_s"])
+    w = r["real_time_factor_windows"]
+    assert len(w) == 4 and r["real_time_factor"] == pytest.approx(np.median(w))
+    assert r["real_time_factor_best"] == max(w)
+    # the windows partition the run: their wall times add up to the total
+    assert sum(0.05 / x for x in w) == pytest.approx(r["wall_s"], rel=1e-9)
     assert np.isfinite(r["us_per_bare_mj_step"]) and r["warnings"] == {}
 
 

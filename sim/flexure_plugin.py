@@ -1,0 +1,135 @@
+"""The flexure law and the slip measure inside ``mj_step``: the MuJoCo engine plugin ``qproll.flexure``.
+
+With the law applied from Python, every physics step costs a round trip into the interpreter (evaluate
+the law, write ``qfrc_applied``, scan the contacts for slip). As an engine plugin (sim/native/
+flexure_plugin.c) the same law runs in MuJoCo's passive-force stage and the slip integral after the
+constraint solve, so the plant can hand MuJoCo many steps at once (``mj_step(m, d, nstep)``).
+
+The law is not written twice: the plugin's C is compiled together with the casadi-generated C of the
+one-finger law of :mod:`sim.flexure`, through the project's compiled-code cache
+(:mod:`qproll._codegen_cache`), against the headers and library of the installed ``mujoco`` package.
+Without a C compiler (or if the build fails) :func:`load_flexure_plugin` says why and the plant falls
+back to applying the law from Python.
+
+Physics: identical to the Python path. The Python path evaluates the law after each step from the new
+``qpos`` and applies it during the next; the plugin evaluates it at the start of that next step from the
+same ``qpos``. The slip integral reads the same ``efc_vel`` (the relative contact velocity at the start of
+the step).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from importlib import resources
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from qproll._codegen_cache import compile_or_reason
+
+__all__ = ["PLUGIN_NAME", "attach_flexure_plugin", "load_flexure_plugin", "plugin_state"]
+
+PLUGIN_NAME = "qproll.flexure"
+# Body user data of a fingertip: K (36, column-major) then the object body id (sim/native/flexure_plugin.c).
+_NUSER = 37
+_LAW_NAME = "qproll_flexure_law"
+# -O3: the law runs every physics step; no fused multiply-adds, as in the rest of the compiled code
+_CFLAGS = ("-O3", "-ffp-contract=off", "-fPIC", "-shared")
+
+
+def _mujoco_paths() -> tuple[Path, Path]:
+    """(include directory, shared library) of the installed mujoco package."""
+    pkg = Path(mujoco.__file__).parent
+    libs = sorted(pkg.glob("libmujoco.so*")) + sorted(pkg.glob("libmujoco*.dylib"))
+    if not libs or not (pkg / "include" / "mujoco" / "mujoco.h").is_file():
+        raise FileNotFoundError(f"the mujoco package at {pkg} ships no headers or no libmujoco")
+    return pkg / "include", libs[0]
+
+
+@functools.cache
+def load_flexure_plugin() -> tuple[bool, str]:
+    """Build (once, cached on disk) and register the ``qproll.flexure`` plugin in this process.
+
+    Returns (available, note): the note says where the library came from, or why it is not available.
+    Memoised: MuJoCo registers a plugin name once per process.
+    """
+    from sim.flexure import _casadi_function
+
+    try:
+        include, lib = _mujoco_paths()
+    except FileNotFoundError as e:
+        return False, str(e)
+    law = _casadi_function(1, _LAW_NAME)
+    shim = resources.files("sim").joinpath("native/flexure_plugin.c").read_text()
+    # the library file name carries MuJoCo's version, so the cache key changes with it
+    flags = (*_CFLAGS, f"-I{include}", f"-DQP_FLEXURE_SZ_W={law.sz_w()}")
+    so, note = compile_or_reason(
+        law, "qproll_flexure_plugin", flags, extra_c=shim, link=(str(lib), f"-Wl,-rpath,{lib.parent}")
+    )
+    if so is None:
+        return False, note
+    try:
+        mujoco.mj_loadPluginLibrary(os.fspath(so))
+    # MuJoCo raises its own error types; whichever it is, the plugin is not available
+    except Exception as e:
+        return False, f"loading {so.name} failed: {e}"
+    return True, note
+
+
+def attach_flexure_plugin(
+    spec: mujoco.MjSpec, tip_bodies: list[str], K: np.ndarray, object_body: str
+) -> None:
+    """Make the fingertip bodies ``tip_bodies`` (each with its 6 flexure joints) the plugin's: one
+    instance for all, K (n×6×6 in {f0}) and the object body stored as each tip's body user data.
+
+    Call :func:`load_flexure_plugin` first (compiling the spec needs the registered plugin).
+    """
+    spec.activate_plugin(PLUGIN_NAME)
+    plugin = spec.add_plugin(name="flexure", plugin_name=PLUGIN_NAME, active=True)
+    spec.nuser_body = max(int(spec.nuser_body), _NUSER)
+    # the object's id is only known after compilation: bodies are numbered in depth-first order
+    obj_id = _body_id_after_compile(spec, object_body)
+    for name, Ki in zip(tip_bodies, np.asarray(K, dtype=float), strict=True):
+        b = spec.body(name)
+        b.plugin = plugin
+        b.plugin.name = "flexure"
+        b.plugin.active = True
+        user = np.zeros(int(spec.nuser_body))
+        user[:36] = Ki.T.ravel()
+        user[36] = obj_id
+        b.userdata = user.tolist()
+
+
+def _body_id_after_compile(spec: mujoco.MjSpec, name: str) -> int:
+    """Id of body ``name`` in the compiled model (MuJoCo numbers bodies depth-first from the world)."""
+    order: list[str] = []
+
+    def visit(body: mujoco.MjsBody) -> None:
+        order.append(body.name)
+        for child in body.bodies:
+            visit(child)
+
+    visit(spec.worldbody)
+    return order.index(name)
+
+
+def plugin_state(
+    model: mujoco.MjModel, data: mujoco.MjData, tip_body: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Views into ``data.plugin_state``, fingers ordered like ``tip_body``: (slip integral [m] (n,),
+    contact present (n,) as 0/1, unit normal of the deepest dome–object contact from the dome into the
+    object, world frame (n, 3)), as of the last physics step."""
+    inst = int(model.body_plugin[tip_body[0]])
+    if inst < 0 or np.any(model.body_plugin[tip_body] != inst):
+        raise ValueError("the fingertip bodies do not share one qproll.flexure instance")
+    adr, num = int(model.plugin_stateadr[inst]), int(model.plugin_statenum[inst])
+    tips = np.flatnonzero(model.body_plugin == inst)  # state slots are in body-id order
+    n = len(tip_body)
+    if num != 5 * n or len(tips) != n:
+        raise ValueError(f"the flexure plugin holds {num} state slots for {n} fingertips")
+    if not np.array_equal(tips, np.asarray(tip_body)):
+        raise ValueError("fingertip bodies must be numbered in finger order")
+    st = data.plugin_state[adr : adr + num]
+    return st[:n], st[n : 2 * n], st[2 * n :].reshape(n, 3)

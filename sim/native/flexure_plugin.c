@@ -1,0 +1,163 @@
+/* qproll.flexure: the plant's flexure law and slip measure as a MuJoCo engine plugin.
+ *
+ * This file is compiled together with the casadi-generated C of the law (sim/flexure.py, one finger:
+ * F = -K log(T_f0f), tau = J_q^T F on the 3 slide + 3 hinge flexure joints), so the law has one
+ * definition. sim/flexure_plugin.py builds and loads the library and attaches the instance.
+ *
+ * Model layout the plugin relies on (checked in init):
+ *   - every body whose `plugin` is this instance is a fingertip with exactly 6 joints, 3 slides then
+ *     3 hinges (the flexure chart of sim/flexure.py);
+ *   - its body user data holds K (6x6 in {f0}, column-major, 36 numbers) then the object body id.
+ *
+ * Per physics step:
+ *   - compute (passive stage): adds tau of every fingertip to qfrc_passive, from the qpos of the step;
+ *   - advance (after the constraint solve), over the dome-object contacts of fingertip i:
+ *     slip_i += |tangential relative velocity| dt, read from efc_vel (the tangential rows of an
+ *     elliptic-cone contact are the relative surface velocity along the contact tangents); and the
+ *     step's contact state for the tactile sensors: contact present, and the unit normal of the
+ *     deepest contact pointing from the dome into the object (world frame).
+ * Plugin state, fingertips in the order of their body ids (n of them):
+ *   [0, n) slip integral [m] | [n, 2n) contact present (0/1) | [2n, 5n) contact normal (x, y, z).
+ */
+
+#include <math.h>
+#include <stddef.h>
+
+#include <mujoco/mujoco.h>
+
+#ifndef QP_FLEXURE_SZ_W
+#error "QP_FLEXURE_SZ_W (the casadi work size) must be defined"
+#endif
+
+#define QP_K_SIZE 36
+#define QP_NUSER (QP_K_SIZE + 1)
+
+int qproll_flexure_law(const double** arg, double** res, long long int* iw, double* w, int mem);
+
+static int is_tip(const mjModel* m, int body, int instance) { return m->body_plugin[body] == instance; }
+
+static int n_tips(const mjModel* m, int instance) {
+  int n = 0;
+  for (int b = 0; b < m->nbody; b++) n += is_tip(m, b, instance);
+  return n;
+}
+
+/* slot of a fingertip body in the plugin state (its rank among the instance's tips) */
+static int tip_slot(const mjModel* m, int body, int instance) {
+  int k = 0;
+  for (int b = 0; b < body; b++) k += is_tip(m, b, instance);
+  return k;
+}
+
+#define QP_STATE_PER_TIP 5
+#define QP_MAX_TIPS 64
+
+static int nstate(const mjModel* m, int instance) { return QP_STATE_PER_TIP * n_tips(m, instance); }
+
+static int init(const mjModel* m, mjData* d, int instance) {
+  (void)d;
+  if (n_tips(m, instance) > QP_MAX_TIPS) {
+    mju_warning("qproll.flexure: too many fingertips on one instance");
+    return -1;
+  }
+  if (m->nuser_body < QP_NUSER) {
+    mju_warning("qproll.flexure: body user data must hold K (36) and the object body id");
+    return -1;
+  }
+  for (int b = 0; b < m->nbody; b++) {
+    if (!is_tip(m, b, instance)) continue;
+    int j = m->body_jntadr[b];
+    if (m->body_jntnum[b] != 6) {
+      mju_warning("qproll.flexure: a fingertip body needs exactly 6 flexure joints");
+      return -1;
+    }
+    for (int k = 0; k < 6; k++) {
+      int want = k < 3 ? mjJNT_SLIDE : mjJNT_HINGE;
+      if (m->jnt_type[j + k] != want || m->jnt_qposadr[j + k] != m->jnt_qposadr[j] + k ||
+          m->jnt_dofadr[j + k] != m->jnt_dofadr[j] + k) {
+        mju_warning("qproll.flexure: flexure joints must be 3 slides then 3 hinges, contiguous");
+        return -1;
+      }
+    }
+    int obj = (int)m->body_user[b * m->nuser_body + QP_K_SIZE];
+    if (obj < 0 || obj >= m->nbody) {
+      mju_warning("qproll.flexure: the object body id in the body user data is out of range");
+      return -1;
+    }
+  }
+  return 0;
+}
+
+static void reset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int instance) {
+  (void)plugin_data;
+  int n = n_tips(m, instance);
+  for (int i = 0; i < QP_STATE_PER_TIP * n; i++) plugin_state[i] = 0.0;
+}
+
+static void compute(const mjModel* m, mjData* d, int instance, int capability_bit) {
+  if (!(capability_bit & mjPLUGIN_PASSIVE)) return;
+  double tau[6];
+  double w[QP_FLEXURE_SZ_W + 1];
+  const double* arg[2];
+  double* res[3] = {tau, NULL, NULL};
+  for (int b = 0; b < m->nbody; b++) {
+    if (!is_tip(m, b, instance)) continue;
+    int j = m->body_jntadr[b];
+    arg[0] = d->qpos + m->jnt_qposadr[j];
+    arg[1] = m->body_user + b * m->nuser_body;
+    qproll_flexure_law(arg, res, NULL, w, 0);
+    mjtNum* out = d->qfrc_passive + m->jnt_dofadr[j];
+    for (int k = 0; k < 6; k++) out[k] += tau[k];
+  }
+}
+
+/* the fingertip of `instance` in a dome-object contact between bodies b1 and b2, or -1 */
+static int contact_tip(const mjModel* m, int b1, int b2, int instance) {
+  if (is_tip(m, b1, instance) && (int)m->body_user[b1 * m->nuser_body + QP_K_SIZE] == b2) return b1;
+  if (is_tip(m, b2, instance) && (int)m->body_user[b2 * m->nuser_body + QP_K_SIZE] == b1) return b2;
+  return -1;
+}
+
+static void advance(const mjModel* m, mjData* d, int instance) {
+  int n = n_tips(m, instance);
+  mjtNum* slip = d->plugin_state + m->plugin_stateadr[instance];
+  mjtNum* present = slip + n;
+  mjtNum* normal = slip + 2 * n;
+  mjtNum depth[QP_MAX_TIPS];
+  for (int i = 0; i < n; i++) {
+    present[i] = 0.0;
+    depth[i] = mjMAXVAL;
+  }
+  mjtNum dt = m->opt.timestep;
+  for (int c = 0; c < d->ncon; c++) {
+    const mjContact* con = d->contact + c;
+    int b1 = m->geom_bodyid[con->geom[0]];
+    int tip = contact_tip(m, b1, m->geom_bodyid[con->geom[1]], instance);
+    if (tip < 0) continue;
+    int i = tip_slot(m, tip, instance);
+    if (con->dist < depth[i]) {
+      /* the contact normal points from geom1 to geom2 */
+      mjtNum sign = tip == b1 ? 1.0 : -1.0;
+      depth[i] = con->dist;
+      present[i] = 1.0;
+      for (int k = 0; k < 3; k++) normal[3 * i + k] = sign * con->frame[k];
+    }
+    int a = con->efc_address;
+    if (a < 0 || con->dim < 3) continue;
+    mjtNum v1 = d->efc_vel[a + 1], v2 = d->efc_vel[a + 2];
+    slip[i] += sqrt(v1 * v1 + v2 * v2) * dt;
+  }
+}
+
+mjPLUGIN_LIB_INIT(qproll_flexure) {
+  mjpPlugin plugin;
+  mjp_defaultPlugin(&plugin);
+  plugin.name = "qproll.flexure";
+  plugin.capabilityflags = mjPLUGIN_PASSIVE;
+  plugin.nstate = nstate;
+  plugin.init = init;
+  plugin.reset = reset;
+  plugin.compute = compute;
+  plugin.advance = advance;
+  mjp_registerPlugin(&plugin);
+}
