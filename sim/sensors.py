@@ -11,6 +11,12 @@ Every reading carries its **capture** time, never its delivery time, and a ``sta
 deliverable a reading with ``seq = -1``, ``valid = False``, ``stale = True`` and ``t_capture = -inf`` is
 returned.
 
+Tactile and vision readings are **immutable snapshots**: their arrays are read-only, and ``latest(t)``
+returns the very same reading object again while no newer frame has arrived and the ``stale`` flag has not
+changed (the controller ticks at 500 Hz, frames come at 60 and 30 Hz, so most calls deliver nothing new).
+Do not assign to a reading's fields either; ``copy.deepcopy`` (or ``dataclasses.replace``) gives one to
+modify. Joint readings are new objects with their own arrays on every read.
+
 The tactile wrench is computed from the (noisy) measured deflection through the flexure stiffness, with the
 same spring law the controller uses (:func:`qproll.flexure.spring_wrench`, docs/mechanics.md §3.1), so a
 deflection error δX gives the wrench error F^a = −Ad_{T_f0a}ᵀ K δX. Frames, signs and field meanings are
@@ -26,8 +32,7 @@ import numpy as np
 
 from qproll.config import EncoderConfig, TactileSensorConfig, TaskConfig, VisionSensorConfig
 from qproll.errors import require_pose, require_spd
-from qproll.flexure import deflection
-from qproll.lie import Ad, exp_se3, exp_so3, inv_pose
+from qproll.lie import Ad, exp_se3, exp_so3, inv_pose, log_se3
 from qproll.plant import JointReading, ObjectPoseReading, Observation, TactileReading
 
 __all__ = ["Encoders", "SensorSuite", "TactileSensor", "VisionSensor"]
@@ -36,6 +41,7 @@ __all__ = ["Encoders", "SensorSuite", "TactileSensor", "VisionSensor"]
 _TIME_EPS_S = 1e-9
 _DEFAULT_STALE_PERIODS = 3.0
 _NO_FRAME = -1
+_F8 = np.dtype(np.float64)  # inputs of this dtype are copied without conversion (Encoders)
 
 
 class _FrameClock:
@@ -58,35 +64,67 @@ class _FrameClock:
 
 
 class _DelayRing:
-    """Capture times of the last ``capacity`` frames, oldest overwritten first.
+    """Capture times of the last ``capacity`` frames, oldest overwritten first; frame ``seq`` sits in slot
+    ``seq % capacity``.
 
     ``capacity`` must cover the frames in flight (captured less than one latency ago) plus the one being
     delivered: ceil(latency · rate) + 2 slots, one more as margin.
+
+    ``deliverable`` is asked every control tick but its answer changes only when a frame arrives, so it
+    remembers its last answer together with the range of t + ε over which that answer holds: from the
+    answer's own arrival time t_capture + latency up to the earliest arrival of any newer frame. Inside that
+    range a call costs two comparisons; outside it (a new frame has arrived, or t went backwards) the ring is
+    scanned newest first as before. The range is made of the same sums and compared the same way as the
+    scan, so both give the same slot for every t.
     """
 
     def __init__(self, rate_hz: float, latency_s: float):
         self.capacity = math.ceil(latency_s * rate_hz) + 3
         self.latency_s = latency_s
-        self.t_capture = np.full(self.capacity, -np.inf)
-        self.seq = np.full(self.capacity, _NO_FRAME, dtype=np.int64)
+        # Python lists: reading a list item costs a fraction of a numpy scalar access.
+        self.t_capture = [-math.inf] * self.capacity
+        self.seq = [_NO_FRAME] * self.capacity
+        self._arrival = [math.inf] * self.capacity  # t_capture + latency
         self._head = -1
         self._count = 0
+        # The last answer and its range [lo, hi) of t + ε; with no frame yet, every t gives no frame.
+        self._slot = _NO_FRAME
+        self._lo = -math.inf
+        self._hi = math.inf
 
     def push(self, t: float) -> int:
         """Claim the slot of a new frame captured at ``t`` [s]; returns the slot index."""
-        self._head = (self._head + 1) % self.capacity
-        self.t_capture[self._head] = t
-        self.seq[self._head] = self.seq[self._head - 1] + 1 if self._count else 0
+        seq = self.seq[self._head] + 1 if self._count else 0
+        head = self._head = (self._head + 1) % self.capacity
+        if head == self._slot:  # the remembered frame is overwritten: the next call scans
+            self._lo, self._hi = math.inf, -math.inf
+        t = float(t)
+        self.t_capture[head] = t
+        self.seq[head] = seq
+        arrival = self._arrival[head] = t + self.latency_s
+        # The remembered answer now holds only until the new frame arrives.
+        if arrival < self._hi:
+            self._hi = arrival
         self._count = min(self._count + 1, self.capacity)
-        return self._head
+        return head
 
     def deliverable(self, t: float) -> int:
         """Slot of the newest frame with t_capture + latency ≤ t, or −1 if none has arrived yet."""
+        te = t + _TIME_EPS_S
+        if self._lo <= te < self._hi:
+            return self._slot
+        # Newest first: the first frame that has arrived is the answer, and the newer ones scanned before it
+        # (all still in flight) bound the range over which it stays the answer.
+        hi = math.inf
         i = self._head
         for _ in range(self._count):
-            if self.t_capture[i] + self.latency_s <= t + _TIME_EPS_S:
+            arrival = self._arrival[i]
+            if arrival <= te:
+                self._slot, self._lo, self._hi = i, arrival, hi
                 return i
+            hi = min(hi, arrival)
             i = (i - 1) % self.capacity
+        self._slot, self._lo, self._hi = _NO_FRAME, -math.inf, hi
         return _NO_FRAME
 
 
@@ -96,6 +134,16 @@ def _stale_limit(stale_after_s: float | None, latency_s: float, rate_hz: float) 
     if not stale_after_s > 0.0:
         raise ValueError(f"stale_after_s must be positive, got {stale_after_s}")
     return float(stale_after_s)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """``a`` made read-only (in place) and returned: reading arrays are shared between readings."""
+    a.setflags(write=False)  # a third of the cost of ``a.flags.writeable = False``
+    return a
+
+
+def _nan(*shape: int) -> np.ndarray:
+    return _frozen(np.full(shape, np.nan))
 
 
 class TactileSensor:
@@ -122,6 +170,7 @@ class TactileSensor:
 
     Capturing a frame only copies the true state and draws the frame's random numbers (so the noise does not
     depend on when or whether frames are read); the measurement is formed when the frame is first delivered.
+    Readings are read-only snapshots, shared between calls while nothing changes (see the module docstring).
 
     Args:
         cfg: rate [Hz], latency [s] and noise parameters.
@@ -161,19 +210,28 @@ class TactileSensor:
         self._sigma_X = np.array([cfg.deflection_noise_rad] * 3 + [cfg.deflection_noise_m] * 3)
         self._bias = np.zeros(6)
         self._t_last = math.nan
+        # The frame's 14 normals, drawn in place, and views of their parts: noise n, bias step, location.
+        self._w = np.empty(14)
+        self._w_n, self._w_b, self._w_nu = self._w[:6], self._w[6:12], self._w[12:14]
         n = self._ring.capacity
         # Captured: the true state and the frame's noise (deflection offset b + n, location angles).
         self._T_true = np.zeros((n, 4, 4))
         self._nu_true = np.zeros((n, 3))
-        self._dX = np.zeros((n, 6))
-        self._d_nu = np.zeros((n, 2))
-        self._valid = np.zeros(n, dtype=bool)
-        self._in_contact = np.zeros(n, dtype=bool)
-        self._formed = np.zeros(n, dtype=bool)
-        # Formed on first delivery: the measurement.
-        self._T_af = np.zeros((n, 4, 4))
-        self._nu_f = np.zeros((n, 3))
-        self._F_con_a = np.zeros((n, 6))
+        self._dX: list[np.ndarray | None] = [None] * n
+        self._d_nu = [(0.0, 0.0)] * n
+        self._valid = [True] * n
+        self._in_contact = [False] * n
+        # Formed on first delivery: (T_af, nu_f, F_con_a), read-only; None until then.
+        self._meas: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = [None] * n
+        # A dropout's measurement, and the reading before any frame has arrived (shared: read-only).
+        self._nan_meas = (_nan(4, 4), _nan(3), _nan(6))
+        self._no_frame = TactileReading(
+            self.finger, -math.inf, _NO_FRAME, False, False, *self._nan_meas, True
+        )
+        # The last reading returned and what it was made of: latest() returns it again while these hold.
+        self._last = self._no_frame
+        self._last_seq = _NO_FRAME
+        self._last_stale = True
 
     @property
     def next_due_s(self) -> float:
@@ -197,8 +255,8 @@ class TactileSensor:
         i = self._ring.push(t)
         self._T_true[i] = T_af_true
         self._nu_true[i] = nu_f_true
-        self._in_contact[i] = in_contact
-        self._formed[i] = False
+        self._in_contact[i] = bool(in_contact)
+        self._meas[i] = None
         self._valid[i] = True
         if self.cfg.noise:
             self._draw_noise(i, t)
@@ -206,67 +264,61 @@ class TactileSensor:
     def _draw_noise(self, i: int, t: float) -> None:
         cfg = self.cfg
         # One fixed-size draw per frame keeps the stream aligned whatever the branch taken below.
-        w = self._rng.standard_normal(14)
+        self._rng.standard_normal(out=self._w)
         u = self._rng.random()
         if self._t_last == self._t_last:  # not the first frame
-            self._bias += (cfg.bias_drift_per_sqrt_s * math.sqrt(t - self._t_last)) * w[6:12]
+            self._bias += (cfg.bias_drift_per_sqrt_s * math.sqrt(t - self._t_last)) * self._w_b
         self._t_last = t
         self._valid[i] = u >= cfg.dropout_probability
-        self._dX[i] = self._bias + self._sigma_X * w[:6]
-        self._d_nu[i] = cfg.location_noise_rad * w[12:14]
+        self._dX[i] = self._bias + self._sigma_X * self._w_n
+        # two plain floats (the same products as numpy's), read by _perturb_direction as floats anyway
+        w1, w2 = self._w_nu.tolist()
+        self._d_nu[i] = (cfg.location_noise_rad * w1, cfg.location_noise_rad * w2)
 
-    def _form(self, i: int) -> None:
-        """Turn the captured true state of slot ``i`` into the measurement (once per frame)."""
-        self._formed[i] = True
+    def _form(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The measurement (T_af, nu_f, F_con_a) of slot ``i``, formed from its captured true state (once
+        per frame) as read-only arrays."""
+        meas = self._meas[i]
+        if meas is not None:
+            return meas
         if not self._valid[i]:
-            self._T_af[i] = np.nan
-            self._nu_f[i] = np.nan
-            self._F_con_a[i] = np.nan
-            return
-        X = deflection(self.T_af0, self._T_true[i])
-        if not self.cfg.noise:
-            self._T_af[i] = self._T_true[i]
-            self._nu_f[i] = self._nu_true[i]
-            self._F_con_a[i] = self._M @ X
-            return
-        X += self._dX[i]
-        self._T_af[i] = self.T_af0 @ exp_se3(X)
-        self._F_con_a[i] = self._M @ X
-        nu = self._nu_true[i]
-        self._nu_f[i] = _perturb_direction(nu, self._d_nu[i]) if self._in_contact[i] else nu
+            meas = self._nan_meas
+        else:
+            T_true, nu = self._T_true[i], self._nu_true[i]
+            # X = qproll.flexure.deflection(T_af0, T_true), with T_af0⁻¹ formed once (the same numbers).
+            X = log_se3(self._T_f0a @ T_true)
+            if not self.cfg.noise:
+                meas = (T_true.copy(), nu.copy(), self._M @ X)
+            else:
+                X += self._dX[i]
+                nu_f = _perturb_direction(nu, self._d_nu[i]) if self._in_contact[i] else nu.copy()
+                meas = (self.T_af0 @ exp_se3(X), nu_f, self._M @ X)
+            for a in meas:
+                _frozen(a)
+        self._meas[i] = meas
+        return meas
 
     def latest(self, t: float) -> TactileReading:
-        """The newest frame delivered by time ``t`` [s] (capture + latency ≤ t), as a new reading."""
-        i = self._ring.deliverable(t)
+        """The newest frame delivered by time ``t`` [s] (capture + latency ≤ t), as a read-only reading: the
+        same object as the previous call's when the frame and its ``stale`` flag are unchanged."""
+        ring = self._ring
+        i = ring.deliverable(t)
         if i == _NO_FRAME:
-            return TactileReading(
-                finger=self.finger,
-                t_capture=-math.inf,
-                seq=_NO_FRAME,
-                in_contact=False,
-                valid=False,
-                T_af=np.full((4, 4), np.nan),
-                nu_f=np.full(3, np.nan),
-                F_con_a=np.full(6, np.nan),
-                stale=True,
-            )
-        if not self._formed[i]:
-            self._form(i)
-        t_cap = float(self._ring.t_capture[i])
-        return TactileReading(
-            finger=self.finger,
-            t_capture=t_cap,
-            seq=int(self._ring.seq[i]),
-            in_contact=bool(self._in_contact[i]),
-            valid=bool(self._valid[i]),
-            T_af=self._T_af[i].copy(),
-            nu_f=self._nu_f[i].copy(),
-            F_con_a=self._F_con_a[i].copy(),
-            stale=t - t_cap > self.stale_after_s,
+            return self._no_frame
+        t_cap = ring.t_capture[i]
+        seq = ring.seq[i]
+        stale = t - t_cap > self.stale_after_s
+        if seq == self._last_seq and stale == self._last_stale:
+            return self._last
+        # Field order of qproll.plant.TactileReading (positional: half the cost of keywords).
+        r = TactileReading(
+            self.finger, t_cap, seq, self._in_contact[i], self._valid[i], *self._form(i), stale
         )
+        self._last, self._last_seq, self._last_stale = r, seq, stale
+        return r
 
 
-def _perturb_direction(nu: np.ndarray, d: np.ndarray) -> np.ndarray:
+def _perturb_direction(nu: np.ndarray, d: Sequence[float]) -> np.ndarray:
     """Rotate the unit vector ν by the angle vector δ = d₁t₁ + d₂t₂ tangent to ν [rad]:
     exp([δ])ν = cos‖δ‖ ν + sin‖δ‖ (δ/‖δ‖) × ν (Rodrigues with δ ⟂ ν)."""
     x, y, z = float(nu[0]), float(nu[1]), float(nu[2])
@@ -299,7 +351,8 @@ class VisionSensor:
 
     (the rotation error is a world-frame rotation vector [rad]). ``cfg.noise = False`` passes the true pose
     through. Frames at ``cfg.rate_hz``, delivered ``cfg.latency_s`` after capture; ``valid`` is always true
-    (the simulated tracker never loses the object).
+    (the simulated tracker never loses the object). Readings are read-only snapshots, shared between calls
+    while nothing changes (see the module docstring).
     """
 
     def __init__(
@@ -314,7 +367,13 @@ class VisionSensor:
         self.stale_after_s = _stale_limit(stale_after_s, cfg.latency_s, cfg.rate_hz)
         self._clock = _FrameClock(cfg.rate_hz, phase_s)
         self._ring = _DelayRing(cfg.rate_hz, cfg.latency_s)
-        self._T_wo = np.zeros((self._ring.capacity, 4, 4))
+        self._w = np.empty(6)
+        # One read-only pose per slot, made at capture: it is the frame and the reading's array at once.
+        self._T_wo: list[np.ndarray | None] = [None] * self._ring.capacity
+        self._no_frame = ObjectPoseReading(-math.inf, _NO_FRAME, False, _nan(4, 4), True)
+        self._last = self._no_frame
+        self._last_seq = _NO_FRAME
+        self._last_stale = True
 
     @property
     def next_due_s(self) -> float:
@@ -327,27 +386,29 @@ class VisionSensor:
             return
         self._clock.advance(t)
         i = self._ring.push(t)
-        self._T_wo[i] = T_wo_true
+        T = np.array(T_wo_true, dtype=float)
         if self.cfg.noise:
-            w = self._rng.standard_normal(6)
-            self._T_wo[i, :3, :3] = exp_so3(self.cfg.rotation_noise_rad * w[:3]) @ T_wo_true[:3, :3]
-            self._T_wo[i, :3, 3] += self.cfg.position_noise_m * w[3:]
+            w = self._rng.standard_normal(out=self._w)
+            T[:3, :3] = exp_so3(self.cfg.rotation_noise_rad * w[:3]) @ T_wo_true[:3, :3]
+            T[:3, 3] += self.cfg.position_noise_m * w[3:]
+        self._T_wo[i] = _frozen(T)
 
     def latest(self, t: float) -> ObjectPoseReading:
-        """The newest pose delivered by time ``t`` [s], as a new reading."""
-        i = self._ring.deliverable(t)
+        """The newest pose delivered by time ``t`` [s], as a read-only reading: the same object as the
+        previous call's when the frame and its ``stale`` flag are unchanged."""
+        ring = self._ring
+        i = ring.deliverable(t)
         if i == _NO_FRAME:
-            return ObjectPoseReading(
-                t_capture=-math.inf, seq=_NO_FRAME, valid=False, T_wo=np.full((4, 4), np.nan), stale=True
-            )
-        t_cap = float(self._ring.t_capture[i])
-        return ObjectPoseReading(
-            t_capture=t_cap,
-            seq=int(self._ring.seq[i]),
-            valid=True,
-            T_wo=self._T_wo[i].copy(),
-            stale=t - t_cap > self.stale_after_s,
-        )
+            return self._no_frame
+        t_cap = ring.t_capture[i]
+        seq = ring.seq[i]
+        stale = t - t_cap > self.stale_after_s
+        if seq == self._last_seq and stale == self._last_stale:
+            return self._last
+        # Field order of qproll.plant.ObjectPoseReading.
+        r = ObjectPoseReading(t_cap, seq, True, self._T_wo[i], stale)
+        self._last, self._last_seq, self._last_stale = r, seq, stale
+        return r
 
 
 class Encoders:
@@ -359,12 +420,24 @@ class Encoders:
         self._seq = -1
 
     def read(self, t: float, q: np.ndarray, dq: np.ndarray) -> JointReading:
-        """Joint positions [rad or m] and rates [rad/s or m/s] captured at ``t`` [s]; ``seq`` counts reads."""
+        """Joint positions [rad or m] and rates [rad/s or m/s] captured at ``t`` [s]; ``seq`` counts reads.
+
+        The reading owns its arrays (copies, writable): q changes every tick, so there is nothing to share.
+        """
         self._seq += 1
-        q_hat = np.array(q, dtype=float)
+        q_hat = _float_copy(q)
         if self.cfg.noise_rad > 0.0:
             q_hat += self.cfg.noise_rad * self._rng.standard_normal(q_hat.shape)
-        return JointReading(t_capture=float(t), seq=self._seq, q=q_hat, dq=np.array(dq, dtype=float))
+        # Field order of qproll.plant.JointReading (positional: half the cost of keywords).
+        return JointReading(float(t), self._seq, q_hat, _float_copy(dq))
+
+
+def _float_copy(x: np.ndarray) -> np.ndarray:
+    """``np.array(x, dtype=float)``; for a 1-D float64 array (the plant's case) through ``ndarray.copy``,
+    which costs about half as much here."""
+    if type(x) is np.ndarray and x.dtype is _F8 and x.ndim == 1:
+        return x.copy()
+    return np.array(x, dtype=float)
 
 
 class SensorSuite:
@@ -414,7 +487,10 @@ class SensorSuite:
         return self._next_due_s
 
     def _earliest_due(self) -> float:
-        return min([self.vision.next_due_s, *(s.next_due_s for s in self.tactile)])
+        t = self.vision.next_due_s
+        for s in self.tactile:
+            t = min(t, s.next_due_s)
+        return t
 
     def sample(
         self,
@@ -433,10 +509,12 @@ class SensorSuite:
         self._next_due_s = self._earliest_due()
 
     def observe(self, t: float, q: np.ndarray, dq: np.ndarray) -> Observation:
-        """The observation at ``t`` [s]: encoders read now, the newest delivered tactile and vision frames."""
+        """The observation at ``t`` [s]: encoders read now, the newest delivered tactile and vision frames.
+
+        A new Observation and tactile list every call; the tactile and vision readings in it are the
+        sensors' shared read-only snapshots (see the module docstring).
+        """
+        # Field order of qproll.plant.Observation.
         return Observation(
-            t=float(t),
-            joints=self.encoders.read(t, q, dq),
-            tactile=[s.latest(t) for s in self.tactile],
-            object=self.vision.latest(t),
+            float(t), self.encoders.read(t, q, dq), [s.latest(t) for s in self.tactile], self.vision.latest(t)
         )

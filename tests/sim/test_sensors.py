@@ -104,14 +104,36 @@ def test_bad_stiffness_or_rest_pose_is_rejected():
         TactileSensor(TactileSensorConfig(), 2, K, 2.0 * T_AF0, 0.0127, np.random.default_rng(0))
 
 
-def test_reading_arrays_are_copies():
-    s = _tactile(noise=False)
-    s.sample(0.0, T_AF, NU, True)
+def test_readings_are_read_only_snapshots():
+    """Reading arrays cannot be written (readings are shared between calls), are not the caller's arrays,
+    and keep their values after the ring buffer has reused their slot many times over."""
+    s = _tactile(noise=False, dropout_probability=0.5)
+    T_in, nu_in = T_AF.copy(), NU.copy()
+    s.sample(0.0, T_in, nu_in, True)
     r = s.latest(1.0)
-    r.F_con_a[:] = 0.0
-    r.T_af[:] = 0.0
-    assert np.abs(s.latest(1.0).F_con_a).max() > 0.0
-    np.testing.assert_array_equal(s.latest(1.0).T_af, T_AF)
+    for a in (r.T_af, r.nu_f, r.F_con_a):
+        assert not a.flags.writeable
+        with pytest.raises(ValueError, match="read-only"):
+            a[0] = 0.0
+    T_in[:] = 0.0  # the caller reuses its buffers
+    nu_in[:] = 0.0
+    np.testing.assert_array_equal(r.T_af, T_AF)
+    np.testing.assert_array_equal(r.nu_f, NU)
+    F0 = r.F_con_a.copy()
+    period = 1.0 / s.cfg.rate_hz
+    for k in range(1, 20):  # many times the ring's capacity, with other states
+        s.sample(k * period, T_AF0, -NU, False)
+        s.latest(k * period + 1.0)
+    np.testing.assert_array_equal(r.T_af, T_AF)
+    np.testing.assert_array_equal(r.nu_f, NU)
+    np.testing.assert_array_equal(r.F_con_a, F0)
+    assert (r.seq, r.in_contact) == (0, True)
+    never = _tactile().latest(0.0)
+    dropout = _frames(_tactile(2, dropout_probability=1.0), 1)[0]
+    v = _vision()
+    v.sample(0.0, T_WO)
+    for a in (never.T_af, never.F_con_a, dropout.T_af, dropout.nu_f, v.latest(1.0).T_wo, v.latest(0.0).T_wo):
+        assert not a.flags.writeable
 
 
 # -------------------------------------------------------------------------------------- timing, latency
