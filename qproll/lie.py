@@ -160,11 +160,35 @@ def wrench_matrix(F: np.ndarray) -> np.ndarray:
     )
 
 
+def _floats3(x) -> tuple[float, float, float]:
+    a, b, c = x.tolist() if isinstance(x, np.ndarray) and x.shape == (3,) else (x[0], x[1], x[2])
+    return float(a), float(b), float(c)
+
+
+def _quadratic(w: tuple[float, float, float], a: float, b: float) -> list[float]:
+    """I + a[ω] + b[ω]² row-major, in plain floats: exp, J_l and J_l⁻¹ on SO(3) all have this form, and
+    Python multiplies floats several times faster than numpy dispatches small array operations. Uses
+    [ω]² = ωωᵀ − θ²I with the diagonal written as −(sum of the other two squares)."""
+    x, y, z = w
+    xy, xz, yz = b * x * y, b * x * z, b * y * z
+    ax, ay, az = a * x, a * y, a * z
+    return [
+        1.0 - b * (y * y + z * z), xy - az, xz + ay,
+        xy + az, 1.0 - b * (x * x + z * z), yz - ax,
+        xz - ay, yz + ax, 1.0 - b * (x * x + y * y),
+    ]  # fmt: skip
+
+
+def _mat3_vec(M: list[float], v: tuple[float, float, float]) -> list[float]:
+    x, y, z = v
+    return [M[0] * x + M[1] * y + M[2] * z, M[3] * x + M[4] * y + M[5] * z, M[6] * x + M[7] * y + M[8] * z]
+
+
 def exp_so3(w: np.ndarray) -> np.ndarray:
     """Rodrigues: exp([ω]) = I + (sinθ/θ)[ω] + ((1−cosθ)/θ²)[ω]², θ = ‖ω‖ [rad]."""
-    theta = math.sqrt(float(w @ w))
-    W = skew(w)
-    return _I3 + _f(1, theta) * W + _f(2, theta) * (W @ W)
+    w3 = _floats3(w)
+    theta = math.sqrt(w3[0] ** 2 + w3[1] ** 2 + w3[2] ** 2)
+    return np.array(_quadratic(w3, _f(1, theta), _f(2, theta))).reshape(3, 3)
 
 
 def log_so3(R: np.ndarray) -> np.ndarray:
@@ -174,13 +198,18 @@ def log_so3(R: np.ndarray) -> np.ndarray:
     part of R; above, from the symmetric part R + Rᵀ = 2cosθ I + 2(1−cosθ)aaᵀ, whose largest column is
     well conditioned even at θ = π, with the sign taken from the skew part.
     """
-    s_vec = vee3(R)  # = sinθ · a
-    s = math.sqrt(float(s_vec @ s_vec))
-    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist() if isinstance(R, np.ndarray) else R
+    # plain floats on the common branch (see _quadratic)
+    s1, s2, s3 = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)  # = sinθ · a
+    s = math.sqrt(s1 * s1 + s2 * s2 + s3 * s3)
+    c = 0.5 * (r00 + r11 + r22 - 1.0)
     theta = math.atan2(s, c)
     if c > 0.0:
         # θ/sinθ = 1/f_1(θ)
-        return s_vec / _f(1, theta)
+        f1 = _f(1, theta)
+        return np.array([s1 / f1, s2 / f1, s3 / f1])
+    R = np.asarray(R, dtype=float)
+    s_vec = np.array([s1, s2, s3])
     B = 0.5 * (R + R.T) - c * _I3  # = (1 − cosθ) a aᵀ
     j = int(np.argmax(np.diag(B)))
     a = B[:, j] / math.sqrt(B[j, j] * (1.0 - c))
@@ -192,28 +221,36 @@ def log_so3(R: np.ndarray) -> np.ndarray:
 
 def exp_se3(X: np.ndarray) -> np.ndarray:
     """exp of the twist X = (ω, v): R = exp([ω]), p = J_l(ω) v."""
-    w, v = X[:3], X[3:]
-    return make_pose(exp_so3(w), left_jacobian_so3(w) @ v)
+    w1, w2, w3, v1, v2, v3 = X.tolist() if isinstance(X, np.ndarray) else X[:6]
+    w = (float(w1), float(w2), float(w3))
+    theta = math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+    R = _quadratic(w, _f(1, theta), _f(2, theta))
+    p = _mat3_vec(_quadratic(w, _f(2, theta), _f(3, theta)), (float(v1), float(v2), float(v3)))
+    return np.array([[*R[0:3], p[0]], [*R[3:6], p[1]], [*R[6:9], p[2]], [0.0, 0.0, 0.0, 1.0]])
 
 
 def log_se3(T: np.ndarray) -> np.ndarray:
     """Exponential coordinates X = (ω, v) of T, ‖ω‖ ≤ π: ω = log R, v = J_l(ω)⁻¹ p."""
     w = log_so3(T[:3, :3])
-    return np.concatenate([w, left_jacobian_so3_inv(w) @ T[:3, 3]])
+    w3 = _floats3(w)
+    theta = math.sqrt(w3[0] ** 2 + w3[1] ** 2 + w3[2] ** 2)
+    p = T[:3, 3].tolist()
+    v = _mat3_vec(_quadratic(w3, -0.5, _jinv_coef(theta)), (p[0], p[1], p[2]))
+    return np.array([*w3, *v])
 
 
 def left_jacobian_so3(w: np.ndarray) -> np.ndarray:
     """J_l(ω) = Σ [ω]ᵏ/(k+1)! = I + ((1−cosθ)/θ²)[ω] + ((θ−sinθ)/θ³)[ω]²."""
-    theta = math.sqrt(float(w @ w))
-    W = skew(w)
-    return _I3 + _f(2, theta) * W + _f(3, theta) * (W @ W)
+    w3 = _floats3(w)
+    theta = math.sqrt(w3[0] ** 2 + w3[1] ** 2 + w3[2] ** 2)
+    return np.array(_quadratic(w3, _f(2, theta), _f(3, theta))).reshape(3, 3)
 
 
 def left_jacobian_so3_inv(w: np.ndarray) -> np.ndarray:
     """J_l(ω)⁻¹ = I − ½[ω] + (1/θ² − cot(θ/2)/(2θ))[ω]² (defined for θ < 2π)."""
-    theta = math.sqrt(float(w @ w))
-    W = skew(w)
-    return _I3 - 0.5 * W + _jinv_coef(theta) * (W @ W)
+    w3 = _floats3(w)
+    theta = math.sqrt(w3[0] ** 2 + w3[1] ** 2 + w3[2] ** 2)
+    return np.array(_quadratic(w3, -0.5, _jinv_coef(theta))).reshape(3, 3)
 
 
 def _q_block(w: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -254,9 +254,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("tasks", nargs="+")
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--flexure-backend", default="auto", choices=["auto", "plugin", "compiled", "numpy"])
+    ap.add_argument(
+        "--baseline",
+        action="store_true",
+        help="also time the earlier plant in this process: the law from Python after each step, Newton",
+    )
     args = ap.parse_args(argv)
     for path in args.tasks:
-        print(format_table(bench_plant(load_task(path), args.seconds, args.flexure_backend)))
+        task = load_task(path)
+        print(format_table(bench_plant(task, args.seconds, args.flexure_backend)))
+        if args.baseline:
+            old = task.model_copy(deep=True)
+            old._base_dir = task._base_dir
+            old.plant.sim.solver = "Newton"
+            print(format_table(bench_plant(old, args.seconds, "compiled")))
     return 0
 
 
