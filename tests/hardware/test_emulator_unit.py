@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from hardware import protocol as P
 from hardware.emulator import Emulator, EmulatorConfig, FaultConfig, _Link
 from hardware.fakeplant import FakePlant
@@ -20,6 +22,8 @@ def _collect(ep: UdpEndpoint, timeout_s: float = 0.5) -> list[P.Packet]:
     return out
 
 
+# against the wall clock: a host stall on a shared VM can exceed the 50 ms margin (see test_emulator.py)
+@pytest.mark.flaky(reruns=2, reruns_delay=1)
 def test_every_reading_is_stamped_on_one_clock_when_the_plant_lags() -> None:
     """A plant that has fallen 0.5 s behind the wall clock: joint, tactile and object stamps must all
     carry the same lag (otherwise the driver ages one sensor against another's clock)."""

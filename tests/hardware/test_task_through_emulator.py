@@ -24,7 +24,11 @@ import yaml
 
 from hardware.process import EmulatorProcess
 
-pytestmark = pytest.mark.slow
+# wall-clock runs: reruns as in test_emulator.py
+pytestmark = [pytest.mark.slow, pytest.mark.flaky(reruns=2, reruns_delay=1)]
+# The real-time comparison needs a machine that runs the controller's tick in well under the 2 ms period
+# (the driver's own I/O and the emulated hand share the 2 cores): above this the run cannot keep up.
+MAX_SIM_TICK_MEDIAN_US = 800.0
 ROOT = Path(__file__).resolve().parents[2]
 TASK = ROOT / "problems" / "cylinder_spin.yaml"
 DURATION_S = "2.0"
@@ -56,6 +60,12 @@ def sim_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     rc, summary, log = _run(TASK, out)
     if rc != 0 or summary is None or not summary["success"]:
         pytest.skip(f"the pure-sim run does not succeed here, nothing to compare: {log[-500:]}")
+    tick = summary["tick_time_us"]["median"]
+    if tick > MAX_SIM_TICK_MEDIAN_US:
+        pytest.skip(
+            f"this machine runs the controller's tick in {tick:.0f} µs (median, pure sim): too slow for "
+            f"the 2 ms real-time comparison (needs < {MAX_SIM_TICK_MEDIAN_US:.0f} µs)"
+        )
     return summary, out
 
 
