@@ -14,6 +14,7 @@ import time
 
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from qproll.config import StiffnessConfig, TaskConfig
 from qproll.plant import Command
@@ -21,7 +22,15 @@ from sim.flexure import make_flexure_backend
 from sim.grasp_init import solve_grasp_ik
 from sim.plant import SimPlant
 
-__all__ = ["RollingScript", "bench_plant", "bench_sim", "main", "stiffness_is_stable"]
+__all__ = [
+    "RollingScript",
+    "bench_ab",
+    "bench_plant",
+    "bench_sim",
+    "format_table",
+    "main",
+    "stiffness_is_stable",
+]
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -84,6 +93,125 @@ class RollingScript:
         return (1.0 - w) * self.table[k] + w * self.table[k + 1]
 
 
+class _ScriptedRun:
+    """One plant under the rolling script, timed window by window (so two runs can be interleaved)."""
+
+    def __init__(
+        self,
+        task: TaskConfig,
+        seconds: float,
+        sensors: bool,
+        tick_s: float | None,
+        flexure_backend: str,
+        windows: int,
+    ):
+        self.task, self.sensors = task, sensors
+        self.plant = plant = SimPlant(task, sensors=sensors, flexure_backend=flexure_backend)
+        plant.reset()
+        script = RollingScript(plant)
+        self.tick = tick = tick_s if tick_s is not None else 1.0 / task.loop.rate_hz
+        n_ticks = max(1, round(seconds / tick))
+        self.targets = np.array([script(k * tick) for k in range(n_ticks)])
+        self.dq = np.zeros(self.targets.shape[1])
+        self.dt = plant.model.opt.timestep
+        self.t_sim0 = plant.time
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self.state0 = np.empty(mujoco.mj_stateSize(plant.model, spec))
+        mujoco.mj_getState(plant.model, plant.data, self.state0, spec)
+        self.warmstart0 = plant.data.qacc_warmstart.copy()
+        windows = max(1, min(windows, n_ticks))
+        self.bounds = list(itertools.pairwise(np.linspace(0, n_ticks, windows + 1).round().astype(int)))
+        self.rtf: list[float] = []
+        self.rtf_cpu: list[float] = []
+        self.us_step: list[float] = []
+        self.wall = self.cpu = 0.0
+
+    def window(self, j: int) -> None:
+        plant, targets, dq, tick, sensors = self.plant, self.targets, self.dq, self.tick, self.sensors
+        a, b = self.bounds[j]
+        t_a = plant.time
+        w0, c0 = time.perf_counter(), time.process_time()
+        for k in range(a, b):
+            plant.write(Command(t=plant.time, q_des=targets[k], dq_des=dq))
+            plant.step(tick)
+            if sensors:
+                plant.read()
+        w, c = time.perf_counter() - w0, time.process_time() - c0
+        self.wall, self.cpu = self.wall + w, self.cpu + c
+        sim = plant.time - t_a
+        self.rtf.append(sim / w)
+        self.rtf_cpu.append(sim / c if c > 0 else math.inf)
+        self.us_step.append(1e6 * w * self.dt / sim)
+
+    def result(self) -> dict:
+        plant, task, targets, tick, dt = self.plant, self.task, self.targets, self.tick, self.dt
+        sensors, state0 = self.sensors, self.state0
+        sim_s = plant.time - self.t_sim0
+        wall, cpu, rtf, rtf_cpu, us_step = self.wall, self.cpu, self.rtf, self.rtf_cpu, self.us_step
+        # Reference on the same machine at the same moment: the physics alone. With the plugin, the same run
+        # replayed open loop by mujoco.rollout (the same servo targets, every step in C, no Python between
+        # steps); on the Python path, mj_step + the law for 1000 steps from the final state.
+        m, d = plant.model, mujoco.MjData(plant.model)
+        if plant.flexure_mode == "plugin":
+            n_steps = round(sim_s / dt)
+            per_tick = round(tick / dt)
+            # per step: ctrl = q_des as write() applies it (clamped to the limits; dq_des = 0), held for the
+            # tick, and the applied body wrenches (the screw's preload), which are not physics state
+            control = np.tile(
+                np.concatenate([plant.data.ctrl, plant.data.xfrc_applied.ravel()]), (n_steps, 1)
+            )
+            a0 = int(plant.index.actuator_id[0])
+            applied = np.minimum(np.maximum(targets, plant._q_lo), plant._q_hi)
+            control[:, a0 : a0 + applied.shape[1]] = np.repeat(applied, per_tick, axis=0)[:n_steps]
+            spec_in = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED
+            states = np.empty((1, n_steps, state0.size))
+            w1 = time.perf_counter()
+            rollout.rollout(
+                m,
+                d,
+                state0[None],
+                control[None],
+                control_spec=int(spec_in),
+                initial_warmstart=self.warmstart0[None],
+                state=states,
+            )
+            bare = (time.perf_counter() - w1) / n_steps
+            # the replay is the same run: its final joint coordinates are the plant's
+            replay_error = float(np.abs(states[0, -1, 1 : 1 + m.nq] - plant.data.qpos).max())
+        else:
+            mujoco.mj_copyData(d, m, plant.data)
+            idx = plant.index
+            flex = make_flexure_backend(idx.K, idx.flex_qpos_adr, idx.flex_dof_adr, plant.flexure_mode)
+            flex.bind(d.qpos, d.qfrc_applied)
+            flex()
+            w1 = time.perf_counter()
+            for _ in range(1000):
+                mujoco.mj_step(m, d)
+                flex()
+            bare = (time.perf_counter() - w1) / 1000
+            replay_error = None
+        return {
+            "task": task.name,
+            "sensors": sensors,
+            "flexure_backend": plant.flexure_mode,
+            "solver": task.plant.sim.solver,
+            "timestep_s": dt,
+            "tick_s": tick,
+            "simulated_s": sim_s,
+            "wall_s": wall,
+            "real_time_factor": float(np.median(rtf)),
+            "real_time_factor_best": max(rtf),
+            "real_time_factor_windows": rtf,
+            "cpu_s": cpu,
+            "real_time_factor_cpu": float(np.median(rtf_cpu)),
+            "us_per_physics_step": float(np.median(us_step)),
+            "us_per_bare_mj_step": 1e6 * bare,
+            "bare_real_time_factor": m.opt.timestep / bare,
+            "bare_replay_error": replay_error,
+            "warnings": plant.warnings(),
+        }
+
+
 def bench_sim(
     task: TaskConfig,
     seconds: float = 5.0,
@@ -102,75 +230,33 @@ def bench_sim(
     Returns: simulated seconds and wall seconds (all windows); ``real_time_factor``, the median over the
     windows of simulated time per wall-clock second, with ``real_time_factor_best`` and the per-window
     list; the same per CPU second of this process (``real_time_factor_cpu``); µs per physics step (median
-    window); the physics alone (``mj_step`` with the flexure law) measured right after on a copy of the
-    state, as a reference for the machine's speed at that moment (``us_per_bare_mj_step``,
-    ``bare_real_time_factor``); the flexure backend and constraint solver; and the MuJoCo warnings seen.
+    window); the physics alone measured right after, as a reference for the machine's speed at that
+    moment (``us_per_bare_mj_step``, ``bare_real_time_factor``): with the plugin the same run replayed
+    open loop by ``mujoco.rollout`` (``bare_replay_error``: its final qpos against the plant's, 0 when the
+    replay is exact), on the Python path 1000 steps of ``mj_step`` + the law from the final state; the
+    flexure backend and constraint solver; and the MuJoCo warnings seen.
     ``flexure_backend`` as in :class:`~sim.plant.SimPlant`.
     """
-    plant = SimPlant(task, sensors=sensors, flexure_backend=flexure_backend)
-    plant.reset()
-    script = RollingScript(plant)
-    tick = tick_s if tick_s is not None else 1.0 / task.loop.rate_hz
-    n_ticks = max(1, round(seconds / tick))
-    windows = max(1, min(windows, n_ticks))
-    targets = np.array([script(k * tick) for k in range(n_ticks)])
-    dq = np.zeros(targets.shape[1])
-    dt = plant.model.opt.timestep
-    t_sim0 = plant.time
-    rtf, rtf_cpu, us_step = [], [], []
-    bounds = np.linspace(0, n_ticks, windows + 1).round().astype(int)
-    wall = cpu = 0.0
-    for a, b in itertools.pairwise(bounds):
-        t_a = plant.time
-        w0, c0 = time.perf_counter(), time.process_time()
-        for k in range(a, b):
-            plant.write(Command(t=plant.time, q_des=targets[k], dq_des=dq))
-            plant.step(tick)
-            if sensors:
-                plant.read()
-        w, c = time.perf_counter() - w0, time.process_time() - c0
-        wall, cpu = wall + w, cpu + c
-        sim = plant.time - t_a
-        rtf.append(sim / w)
-        rtf_cpu.append(sim / c if c > 0 else math.inf)
-        us_step.append(1e6 * w * dt / sim)
-    sim_s = plant.time - t_sim0
-    # Reference on the same machine at the same moment: the physics alone (mj_step with the flexure law,
-    # which keeps the grasp), on a copy of the state.
-    m, d = plant.model, mujoco.MjData(plant.model)
-    mujoco.mj_copyData(d, m, plant.data)
-    w1 = time.perf_counter()
-    if plant.flexure_mode == "plugin":
-        mujoco.mj_step(m, d, 1000)
-    else:
-        idx = plant.index
-        flex = make_flexure_backend(idx.K, idx.flex_qpos_adr, idx.flex_dof_adr, plant.flexure_mode)
-        flex.bind(d.qpos, d.qfrc_applied)
-        flex()
-        w1 = time.perf_counter()
-        for _ in range(1000):
-            mujoco.mj_step(m, d)
-            flex()
-    bare = (time.perf_counter() - w1) / 1000
-    return {
-        "task": task.name,
-        "sensors": sensors,
-        "flexure_backend": plant.flexure_mode,
-        "solver": task.plant.sim.solver,
-        "timestep_s": dt,
-        "tick_s": tick,
-        "simulated_s": sim_s,
-        "wall_s": wall,
-        "real_time_factor": float(np.median(rtf)),
-        "real_time_factor_best": max(rtf),
-        "real_time_factor_windows": rtf,
-        "cpu_s": cpu,
-        "real_time_factor_cpu": float(np.median(rtf_cpu)),
-        "us_per_physics_step": float(np.median(us_step)),
-        "us_per_bare_mj_step": 1e6 * bare,
-        "bare_real_time_factor": m.opt.timestep / bare,
-        "warnings": plant.warnings(),
-    }
+    run = _ScriptedRun(task, seconds, sensors, tick_s, flexure_backend, windows)
+    for j in range(len(run.bounds)):
+        run.window(j)
+    return run.result()
+
+
+def bench_ab(
+    a: tuple[TaskConfig, str],
+    b: tuple[TaskConfig, str],
+    seconds: float = 5.0,
+    sensors: bool = True,
+    windows: int = 10,
+) -> tuple[dict, dict]:
+    """:func:`bench_sim` of two plants, each given as (task, flexure backend), with their windows
+    interleaved (a, b, b, a, a, b, …): on a machine whose speed drifts, both see the same moments."""
+    runs = [_ScriptedRun(task, seconds, sensors, None, backend, windows) for task, backend in (a, b)]
+    for j in range(len(runs[0].bounds)):
+        for r in runs if j % 2 == 0 else runs[::-1]:
+            r.window(j)
+    return runs[0].result(), runs[1].result()
 
 
 def bench_plant(
@@ -264,10 +350,20 @@ def main(argv: list[str] | None = None) -> int:
         task = load_task(path)
         print(format_table(bench_plant(task, args.seconds, args.flexure_backend)))
         if args.baseline:
+            # the earlier plant (law from Python after each step, Newton), windows interleaved with this one
             old = task.model_copy(deep=True)
             old._base_dir = task._base_dir
             old.plant.sim.solver = "Newton"
-            print(format_table(bench_plant(old, args.seconds, "compiled")))
+            for sensors in (False, True):
+                new_r, old_r = bench_ab(
+                    (task, args.flexure_backend), (old, "compiled"), args.seconds, sensors
+                )
+                print(
+                    f"interleaved, sensors {sensors}: this plant {new_r['real_time_factor']:.1f}x, the "
+                    f"earlier one {old_r['real_time_factor']:.1f}x (median of {len(new_r['real_time_factor_windows'])} "
+                    f"windows each; ratio {new_r['real_time_factor'] / old_r['real_time_factor']:.2f}; replayed "
+                    f"physics alone {new_r['bare_real_time_factor']:.1f}x)"
+                )
     return 0
 
 

@@ -16,6 +16,7 @@ to the object, (m, f) in {a}; ν is the unit direction from the dome centre to t
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import mujoco
@@ -126,6 +127,12 @@ class SimPlant:
             self._plugin, note = load_flexure_plugin()
             if not self._plugin and flexure_backend == "plugin":
                 raise RuntimeError(f"the flexure plugin is not available: {note}")
+            if not self._plugin:
+                warnings.warn(
+                    f"flexure plugin not available ({note}): the plant applies the law from Python, slower",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
         self.model, self.index = build_model(task, flexure_plugin=self._plugin)
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)

@@ -132,7 +132,8 @@ def test_without_a_compiler_the_plant_falls_back_to_python(monkeypatch):
     ok, note = load_flexure_plugin.__wrapped__()
     assert not ok and "no C compiler" in note
     monkeypatch.setattr("sim.plant.load_flexure_plugin", lambda: (False, note))
-    plant = SimPlant(load_task(PROBLEMS / "cylinder_spin.yaml"), sensors=False)
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        plant = SimPlant(load_task(PROBLEMS / "cylinder_spin.yaml"), sensors=False)
     assert plant.flexure_mode in ("compiled", "numpy") and plant.model.nplugin == 0
     with pytest.raises(RuntimeError, match="no C compiler"):
         SimPlant(load_task(PROBLEMS / "cylinder_spin.yaml"), flexure_backend="plugin")

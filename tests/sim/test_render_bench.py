@@ -38,6 +38,9 @@ def test_bench_reports_a_real_time_factor(sensors):
     # the windows partition the run: their wall times add up to the total
     assert sum(0.05 / x for x in w) == pytest.approx(r["wall_s"], rel=1e-9)
     assert np.isfinite(r["us_per_bare_mj_step"]) and r["warnings"] == {}
+    if r["flexure_backend"] == "plugin":
+        # the physics-alone reference replays exactly this run (mujoco.rollout, same inputs)
+        assert r["bare_replay_error"] == 0.0
 
 
 def test_stability_probe_separates_stable_from_unstable(tmp_path, monkeypatch):
