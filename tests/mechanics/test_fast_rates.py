@@ -210,6 +210,7 @@ def test_conforming_contact_names_the_finger(backend: str) -> None:
 def test_fallback_without_compiler(monkeypatch, tmp_path) -> None:
     """No compiler (CC names a missing command, empty cache): casadi's interpreter runs the same graph,
     the note says why; "compiled" raises."""
+    monkeypatch.delenv("QPROLL_CACHE", raising=False)  # it would take precedence
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     builder = RateSystemBuilder(3, "hinge")
@@ -225,6 +226,7 @@ def test_fallback_without_compiler(monkeypatch, tmp_path) -> None:
 
 def test_fallback_when_compilation_fails(monkeypatch, tmp_path) -> None:
     """A compiler that fails: the interpreter is used, the note carries the failure, no file is left."""
+    monkeypatch.delenv("QPROLL_CACHE", raising=False)  # it would take precedence
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     monkeypatch.setenv("CC", "false")
     builder = RateSystemBuilder(2, "free")
@@ -237,6 +239,7 @@ def test_cache_is_keyed_by_source(monkeypatch, tmp_path) -> None:
     """A second compile of the same function is a cache hit; another function gets another file."""
     import casadi as ca
 
+    monkeypatch.delenv("QPROLL_CACHE", raising=False)  # it would take precedence
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     x = ca.SX.sym("x", 2)
     f1 = ca.Function("qproll_test_f", [x], [ca.sin(x) * 2.0])
