@@ -371,15 +371,13 @@ def build_model(task: TaskConfig, flexure_plugin: bool = False) -> tuple[mujoco.
     spec = build_spec(task)
     hand_joint_names = tuple(a.target for a in spec.actuators)
     if flexure_plugin:
-        from sim.flexure_plugin import attach_flexure_plugin
+        from sim import flexure_plugin as fp
 
-        fingers = task.hand.fingers
-        K = np.array([f.flexure.stiffness.K() for f in fingers])
-        attach_flexure_plugin(spec, [f"{f.name}_tip" for f in fingers], K, "object")
+        fp.attach_flexure_plugin(spec, [f"{f.name}_tip" for f in task.hand.fingers])
     model = spec.compile()
     index = _index(model, task, hand_joint_names)
-    if flexure_plugin and np.any(model.body_user[index.tip_body, 36] != index.object_body):
-        raise RuntimeError("qproll.flexure: the object body id stored with the fingertips is wrong")
+    if flexure_plugin:
+        fp.set_flexure_parameters(model, index.tip_body, index.K, index.object_body)
     return model, index
 
 

@@ -29,7 +29,13 @@ import numpy as np
 
 from qproll._codegen_cache import compile_or_reason
 
-__all__ = ["PLUGIN_NAME", "attach_flexure_plugin", "load_flexure_plugin", "plugin_state"]
+__all__ = [
+    "PLUGIN_NAME",
+    "attach_flexure_plugin",
+    "load_flexure_plugin",
+    "plugin_state",
+    "set_flexure_parameters",
+]
 
 PLUGIN_NAME = "qproll.flexure"
 # Body user data of a fingertip: K (36, column-major) then the object body id (sim/native/flexure_plugin.c).
@@ -78,41 +84,31 @@ def load_flexure_plugin() -> tuple[bool, str]:
     return True, note
 
 
-def attach_flexure_plugin(
-    spec: mujoco.MjSpec, tip_bodies: list[str], K: np.ndarray, object_body: str
-) -> None:
-    """Make the fingertip bodies ``tip_bodies`` (each with its 6 flexure joints) the plugin's: one
-    instance for all, K (n×6×6 in {f0}) and the object body stored as each tip's body user data.
+def attach_flexure_plugin(spec: mujoco.MjSpec, tip_bodies: list[str]) -> None:
+    """Make the fingertip bodies ``tip_bodies`` (each with its 6 flexure joints) the plugin's, one instance
+    for all, with room for its parameters in their body user data; :func:`set_flexure_parameters` fills
+    them in the compiled model.
 
     Call :func:`load_flexure_plugin` first (compiling the spec needs the registered plugin).
     """
     spec.activate_plugin(PLUGIN_NAME)
     plugin = spec.add_plugin(name="flexure", plugin_name=PLUGIN_NAME, active=True)
     spec.nuser_body = max(int(spec.nuser_body), _NUSER)
-    # the object's id is only known after compilation: bodies are numbered in depth-first order
-    obj_id = _body_id_after_compile(spec, object_body)
-    for name, Ki in zip(tip_bodies, np.asarray(K, dtype=float), strict=True):
+    for name in tip_bodies:
         b = spec.body(name)
         b.plugin = plugin
         b.plugin.name = "flexure"
         b.plugin.active = True
-        user = np.zeros(int(spec.nuser_body))
-        user[:36] = Ki.T.ravel()
-        user[36] = obj_id
-        b.userdata = user.tolist()
 
 
-def _body_id_after_compile(spec: mujoco.MjSpec, name: str) -> int:
-    """Id of body ``name`` in the compiled model (MuJoCo numbers bodies depth-first from the world)."""
-    order: list[str] = []
-
-    def visit(body: mujoco.MjsBody) -> None:
-        order.append(body.name)
-        for child in body.bodies:
-            visit(child)
-
-    visit(spec.worldbody)
-    return order.index(name)
+def set_flexure_parameters(
+    model: mujoco.MjModel, tip_body: np.ndarray, K: np.ndarray, object_body: int
+) -> None:
+    """Store each fingertip's K (n×6×6 in {f0}, column-major) and the object's body id in its body user
+    data, where the plugin reads them every step (written after compilation, when the ids are known)."""
+    for b, Ki in zip(tip_body, np.asarray(K, dtype=float), strict=True):
+        model.body_user[b, :36] = Ki.T.ravel()
+        model.body_user[b, 36] = object_body
 
 
 def plugin_state(

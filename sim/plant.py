@@ -6,8 +6,9 @@ sensor frame in one call; at a frame, the true tactile state goes to the sensor 
 (:mod:`sim.sensors`). Without a C compiler the plant falls back to a Python loop that applies the law
 after each ``mj_step`` (:mod:`sim.flexure`, into ``qfrc_applied`` for the next step) and integrates the
 slip; the physics is the same. Contact data (points, normals, forces) come from the step's collision
-pass, i.e. from the state at the start of the step (one physics step, 1 ms, behind the poses). :meth:`SimPlant.truth` recomputes everything
-consistently from the current state on a scratch copy, so calling it never changes the simulation.
+pass, i.e. from the state at the start of the step (one physics step, 1 ms, behind the poses).
+:meth:`SimPlant.truth` recomputes everything consistently from the current state on a scratch copy, so
+calling it never changes the simulation.
 
 Frames and signs are those of :mod:`qproll.plant`: the tactile wrench is the wrench the fingertip applies
 to the object, (m, f) in {a}; ν is the unit direction from the dome centre to the contact, in {f}.
@@ -148,7 +149,6 @@ class SimPlant:
         self.flexure.bind(self.data.qpos, np.zeros(self.model.nv) if self._plugin else self.data.qfrc_applied)
         self.flexure_mode = "plugin" if self._plugin else self.flexure.name
         # with the plugin: its slip integral and the last step's contact state, views into plugin_state
-        self._slip_state = None
         if self._plugin:
             self._slip_state, self._contact_present, self._contact_normal_w = plugin_state(
                 self.model, self.data, idx.tip_body
@@ -232,7 +232,7 @@ class SimPlant:
         self._hold_q = None
         self._apply_ctrl()
         self._slip = [0.0] * idx.n_fingers
-        if self._slip_state is not None:
+        if self._plugin:
             self._slip_state[:] = 0.0
         self.sensors = SensorSuite.from_task(self.task, np.random.default_rng(self._seed))
         self.flexure()
@@ -306,7 +306,7 @@ class SimPlant:
     @property
     def slip_m(self) -> np.ndarray:
         """Accumulated slip per finger since reset [m] (see :class:`SimTruth`)."""
-        return np.array(self._slip_state if self._slip_state is not None else self._slip)
+        return np.array(self._slip_state if self._plugin else self._slip)
 
     def _step_native(self, n: int) -> None:
         """n physics steps with the law inside mj_step: one call per stretch between sensor frames."""

@@ -128,6 +128,34 @@ class _DelayRing:
         return _NO_FRAME
 
 
+class _LastReading:
+    """The reading a sensor's ``latest()`` returned last, and what it was made of (frame ``seq``, ``stale``
+    flag): while both hold it is returned again, so reads between frames share one read-only reading."""
+
+    def __init__(self, ring: _DelayRing, no_frame):
+        self._ring = ring
+        self.no_frame = no_frame  # the reading before any frame has arrived
+        self._reading = no_frame
+        self._seq = _NO_FRAME
+        self._stale = True
+
+    def latest(self, t: float, stale_after_s: float, build):
+        """The reading of the newest frame delivered by ``t`` [s]; ``build(slot, t_capture, seq, stale)``
+        makes a new one when the frame or its stale flag changed."""
+        ring = self._ring
+        i = ring.deliverable(t)
+        if i == _NO_FRAME:
+            return self.no_frame
+        t_cap = ring.t_capture[i]
+        seq = ring.seq[i]
+        stale = t - t_cap > stale_after_s
+        if seq == self._seq and stale == self._stale:
+            return self._reading
+        r = build(i, t_cap, seq, stale)
+        self._reading, self._seq, self._stale = r, seq, stale
+        return r
+
+
 def _stale_limit(stale_after_s: float | None, latency_s: float, rate_hz: float) -> float:
     if stale_after_s is None:
         return latency_s + _DEFAULT_STALE_PERIODS / rate_hz
@@ -225,13 +253,8 @@ class TactileSensor:
         self._meas: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = [None] * n
         # A dropout's measurement, and the reading before any frame has arrived (shared: read-only).
         self._nan_meas = (_nan(4, 4), _nan(3), _nan(6))
-        self._no_frame = TactileReading(
-            self.finger, -math.inf, _NO_FRAME, False, False, *self._nan_meas, True
-        )
-        # The last reading returned and what it was made of: latest() returns it again while these hold.
-        self._last = self._no_frame
-        self._last_seq = _NO_FRAME
-        self._last_stale = True
+        no_frame = TactileReading(self.finger, -math.inf, _NO_FRAME, False, False, *self._nan_meas, True)
+        self._last = _LastReading(self._ring, no_frame)
 
     @property
     def next_due_s(self) -> float:
@@ -301,21 +324,13 @@ class TactileSensor:
     def latest(self, t: float) -> TactileReading:
         """The newest frame delivered by time ``t`` [s] (capture + latency ≤ t), as a read-only reading: the
         same object as the previous call's when the frame and its ``stale`` flag are unchanged."""
-        ring = self._ring
-        i = ring.deliverable(t)
-        if i == _NO_FRAME:
-            return self._no_frame
-        t_cap = ring.t_capture[i]
-        seq = ring.seq[i]
-        stale = t - t_cap > self.stale_after_s
-        if seq == self._last_seq and stale == self._last_stale:
-            return self._last
+        return self._last.latest(t, self.stale_after_s, self._reading)
+
+    def _reading(self, i: int, t_cap: float, seq: int, stale: bool) -> TactileReading:
         # Field order of qproll.plant.TactileReading (positional: half the cost of keywords).
-        r = TactileReading(
+        return TactileReading(
             self.finger, t_cap, seq, self._in_contact[i], self._valid[i], *self._form(i), stale
         )
-        self._last, self._last_seq, self._last_stale = r, seq, stale
-        return r
 
 
 def _perturb_direction(nu: np.ndarray, d: Sequence[float]) -> np.ndarray:
@@ -370,10 +385,9 @@ class VisionSensor:
         self._w = np.empty(6)
         # One read-only pose per slot, made at capture: it is the frame and the reading's array at once.
         self._T_wo: list[np.ndarray | None] = [None] * self._ring.capacity
-        self._no_frame = ObjectPoseReading(-math.inf, _NO_FRAME, False, _nan(4, 4), True)
-        self._last = self._no_frame
-        self._last_seq = _NO_FRAME
-        self._last_stale = True
+        self._last = _LastReading(
+            self._ring, ObjectPoseReading(-math.inf, _NO_FRAME, False, _nan(4, 4), True)
+        )
 
     @property
     def next_due_s(self) -> float:
@@ -396,19 +410,11 @@ class VisionSensor:
     def latest(self, t: float) -> ObjectPoseReading:
         """The newest pose delivered by time ``t`` [s], as a read-only reading: the same object as the
         previous call's when the frame and its ``stale`` flag are unchanged."""
-        ring = self._ring
-        i = ring.deliverable(t)
-        if i == _NO_FRAME:
-            return self._no_frame
-        t_cap = ring.t_capture[i]
-        seq = ring.seq[i]
-        stale = t - t_cap > self.stale_after_s
-        if seq == self._last_seq and stale == self._last_stale:
-            return self._last
+        return self._last.latest(t, self.stale_after_s, self._reading)
+
+    def _reading(self, i: int, t_cap: float, seq: int, stale: bool) -> ObjectPoseReading:
         # Field order of qproll.plant.ObjectPoseReading.
-        r = ObjectPoseReading(t_cap, seq, True, self._T_wo[i], stale)
-        self._last, self._last_seq, self._last_stale = r, seq, stale
-        return r
+        return ObjectPoseReading(t_cap, seq, True, self._T_wo[i], stale)
 
 
 class Encoders:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from qproll import lie
-from qproll.config import EncoderConfig, TactileSensorConfig, VisionSensorConfig, parse_task
+from qproll.config import EncoderConfig, TactileSensorConfig, VisionSensorConfig
 from qproll.errors import InvalidInputError
 from qproll.flexure import spring_wrench
 from sim.sensors import Encoders, SensorSuite, TactileSensor, VisionSensor
@@ -342,25 +342,8 @@ def test_encoders_sequence_and_noise():
 
 # ------------------------------------------------------------------------------------------ the suite
 
-TASK_YAML = """
-name: sensors-test
-hand:
-  model_file: none.xml
-  fingers:
-    - {name: f0, anchor_body: a0}
-    - {name: f1, anchor_body: a1, T_af0: {position_m: [0, 0, 0.02]}}
-object:
-  shape: {type: sphere, radius_m: 0.03}
-  mass_kg: 0.05
-  environment: {type: free}
-initial_grasp: {joint_angles_rad: [0, 0]}
-motion: {twist_profile: [{duration_s: 1.0, twist: [0, 0, 0, 0, 0, 0]}]}
-plant: {seed: 42}
-"""
 
-
-def _run_suite(seed_override=None):
-    task = parse_task(TASK_YAML)
+def _run_suite(task, seed_override=None):
     rng = None if seed_override is None else np.random.default_rng(seed_override)
     suite = SensorSuite.from_task(task, rng)
     T_af0_1 = task.hand.fingers[1].T_af0.matrix()
@@ -373,9 +356,9 @@ def _run_suite(seed_override=None):
     return obs
 
 
-def test_suite_assembles_observations_and_reproduces_from_the_task_seed():
-    a = _run_suite()
-    b = _run_suite()
+def test_suite_assembles_observations_and_reproduces_from_the_task_seed(sensor_task):
+    a = _run_suite(sensor_task)
+    b = _run_suite(sensor_task)
     last = a[-1]
     assert [r.finger for r in last.tactile] == [0, 1]
     assert last.t == pytest.approx(0.198)
@@ -387,5 +370,5 @@ def test_suite_assembles_observations_and_reproduces_from_the_task_seed():
     for oa, ob in zip(a, b, strict=True):
         np.testing.assert_array_equal(oa.tactile[0].F_con_a, ob.tactile[0].F_con_a)
         np.testing.assert_array_equal(oa.object.T_wo, ob.object.T_wo)
-    c = _run_suite(seed_override=43)
+    c = _run_suite(sensor_task, seed_override=43)
     assert not np.array_equal(a[-1].object.T_wo, c[-1].object.T_wo)

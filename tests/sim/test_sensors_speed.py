@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from qproll import lie
-from qproll.config import TactileSensorConfig, VisionSensorConfig, parse_task
+from qproll.config import TactileSensorConfig, VisionSensorConfig
 from qproll.flexure import deflection
 from sim.sensors import SensorSuite, TactileSensor, VisionSensor, _perturb_direction
 
@@ -267,27 +267,10 @@ def test_overwriting_the_remembered_frame_is_noticed():
     assert s.latest(11 / 60.0 + 0.011).seq == 11
 
 
-TASK_YAML = """
-name: sensors-speed-test
-hand:
-  model_file: none.xml
-  fingers:
-    - {name: f0, anchor_body: a0}
-    - {name: f1, anchor_body: a1, T_af0: {position_m: [0, 0, 0.02]}}
-object:
-  shape: {type: sphere, radius_m: 0.03}
-  mass_kg: 0.05
-  environment: {type: free}
-initial_grasp: {joint_angles_rad: [0, 0]}
-motion: {twist_profile: [{duration_s: 1.0, twist: [0, 0, 0, 0, 0, 0]}]}
-plant: {seed: 42}
-"""
-
-
-def test_observations_share_unchanged_readings_and_nothing_else():
+def test_observations_share_unchanged_readings_and_nothing_else(sensor_task):
     """observe() at 500 Hz between frames: each call a new Observation, tactile list and joint arrays; the
     tactile and vision readings are the same objects until a frame arrives, then new ones."""
-    task = parse_task(TASK_YAML)
+    task = sensor_task
     suite = SensorSuite.from_task(task)
     T_af = [f.T_af0.matrix() for f in task.hand.fingers]
     nu, contact = [np.array([0.0, 0.0, 1.0])] * 2, [True, True]
