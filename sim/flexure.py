@@ -118,8 +118,9 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class NumpyFlexure:
-    """All fingers at once in numpy: reads ``qpos``, writes the flexure entries of ``qfrc_applied``, the per-finger wrench ``F_f0`` (n×6, [N·m, N]) and pose ``R_f0f`` (n×3×3), ``s_f0f``
-    (n×3 [m])."""
+    """All fingers at once in numpy: reads ``qpos``, writes the flexure entries of ``qfrc_applied``, and per
+    finger the wrench ``F_f0`` (n×6, [N·m, N]), the pose ``T_f0f`` (n×4×4, with views ``R_f0f`` (n×3×3) and
+    ``s_f0f`` (n×3) [m])) and the deflection ``X_f0f`` = log(T_f0f)^∨ (n×6, (ω, v) [rad, m])."""
 
     name = "numpy"
 
@@ -129,8 +130,10 @@ class NumpyFlexure:
         self._qi = (np.asarray(qpos_adr)[:, None] + np.arange(6)).astype(np.intp)
         self._di = (np.asarray(dof_adr)[:, None] + np.arange(6)).astype(np.intp)
         self.F_f0 = np.zeros((self.n, 6))
-        self.R_f0f = np.tile(np.eye(3), (self.n, 1, 1))
-        self.s_f0f = np.zeros((self.n, 3))
+        self.T_f0f = np.tile(np.eye(4), (self.n, 1, 1))
+        self.R_f0f = self.T_f0f[:, :3, :3]
+        self.s_f0f = self.T_f0f[:, :3, 3]
+        self.X_f0f = np.zeros((self.n, 6))
         self._qpos: np.ndarray | None = None
         self._qfrc: np.ndarray | None = None
 
@@ -175,7 +178,9 @@ class NumpyFlexure:
         w = sv * inv_f1[:, None]
         wxs = _cross(w, s)
         v = s - 0.5 * wxs + e[:, None] * _cross(w, wxs)
-        X = np.concatenate([w, v], 1)
+        X = self.X_f0f
+        X[:, :3] = w
+        X[:, 3:] = v
         F = -np.einsum("nij,nj->ni", self.K, X)
         self.F_f0[:] = F
         m, f = F[:, :3], F[:, 3:]
@@ -195,13 +200,13 @@ class NumpyFlexure:
 
 def _casadi_function(n: int, name: str | None = None):
     """casadi Function of n fingers (named ``name``, default ``qproll_flexure<n>``): inputs q_i (6) for
-    each finger and K (36n, column-major per finger); outputs τ_i (6) for each finger, F (6n) and pose
-    (12n: R column-major, then s)."""
+    each finger and K (36n, column-major per finger); outputs τ_i (6) for each finger, F (6n), the pose
+    T_f0f (16n: 4×4 row-major per finger) and the deflection X = log(T_f0f)^∨ (6n)."""
     import casadi as ca
 
     qs = [ca.SX.sym(f"q{i}", 6) for i in range(n)]
     Ks = ca.SX.sym("K", 36 * n)
-    taus, Fs, poses = [], [], []
+    taus, Fs, poses, Xs = [], [], [], []
     for i, q in enumerate(qs):
         s, a, b, c = q[:3], q[3], q[4], q[5]
         ca_, sa, cb, sb, cc, sc = ca.cos(a), ca.sin(a), ca.cos(b), ca.sin(b), ca.cos(c), ca.sin(c)
@@ -223,7 +228,8 @@ def _casadi_function(n: int, name: str | None = None):
         wxs = ca.cross(w, s)
         v = s - 0.5 * wxs + e * ca.cross(w, wxs)
         K = ca.reshape(Ks[36 * i : 36 * (i + 1)], 6, 6)
-        F = -ca.mtimes(K, ca.vertcat(w, v))
+        X = ca.vertcat(w, v)
+        F = -ca.mtimes(K, X)
         m, f = F[:3], F[3:]
         mm = m - ca.cross(s, f)
         tau = ca.vertcat(
@@ -234,8 +240,11 @@ def _casadi_function(n: int, name: str | None = None):
         )
         taus.append(tau)
         Fs.append(F)
-        poses.append(ca.vertcat(ca.reshape(R, 9, 1), s))
-    return ca.Function(name or f"qproll_flexure{n}", [*qs, Ks], [*taus, ca.vertcat(*Fs), ca.vertcat(*poses)])
+        rows = [[R[r, k] for k in range(3)] + [s[r]] for r in range(3)] + [[0.0, 0.0, 0.0, 1.0]]
+        poses.append(ca.vertcat(*[x for row in rows for x in row]))
+        Xs.append(X)
+    outputs = [*taus, ca.vertcat(*Fs), ca.vertcat(*poses), ca.vertcat(*Xs)]
+    return ca.Function(name or f"qproll_flexure{n}", [*qs, Ks], outputs)
 
 
 # -O3: the law runs every physics step and compiles in well under a second
@@ -278,20 +287,13 @@ class CompiledFlexure:
         fname, so = _compiled_library(self.n)
         self._fun = ca.external(fname, str(so))
         self._K_flat = np.ascontiguousarray(np.concatenate([k.T.ravel() for k in self.K]))  # column-major
-        self._F = np.zeros(6 * self.n)
-        self._pose = np.zeros(12 * self.n)
-        self.F_f0 = self._F.reshape(self.n, 6)
-        pose = self._pose.reshape(self.n, 12)
-        # R is stored column-major: pose[:, :9] reshaped (3, 3) row-wise is Rᵀ.
-        self._RT = pose[:, :9].reshape(self.n, 3, 3)
-        self.s_f0f = pose[:, 9:]
+        self.F_f0 = np.zeros((self.n, 6))
+        self.T_f0f = np.tile(np.eye(4), (self.n, 1, 1))
+        self.R_f0f = self.T_f0f[:, :3, :3]
+        self.s_f0f = self.T_f0f[:, :3, 3]
+        self.X_f0f = np.zeros((self.n, 6))
         self._buf = None
         self._ev = None
-
-    @property
-    def R_f0f(self) -> np.ndarray:
-        """Rotations of T_f0f (n×3×3; a transposed view, no copy)."""
-        return self._RT.transpose(0, 2, 1)
 
     def bind(self, qpos: np.ndarray, qfrc_applied: np.ndarray) -> None:
         """Point the compiled function at MuJoCo's ``qpos`` and ``qfrc_applied`` (kept alive by the caller)."""
@@ -304,11 +306,13 @@ class CompiledFlexure:
             buf.set_arg(i, vq)
             buf.set_res(i, vt)
             self._views += [vq, vt]
-        vk, vf, vp = memoryview(self._K_flat), memoryview(self._F), memoryview(self._pose)
+        vk = memoryview(self._K_flat)
         buf.set_arg(n, vk)
-        buf.set_res(n, vf)
-        buf.set_res(n + 1, vp)
-        self._views += [vk, vf, vp]
+        self._views.append(vk)
+        for k, out in enumerate((self.F_f0, self.T_f0f, self.X_f0f)):
+            v = memoryview(out.reshape(-1))
+            buf.set_res(n + k, v)
+            self._views.append(v)
         qfrc_applied[:] = 0.0
         self._buf, self._ev = buf, ev
 

@@ -114,9 +114,10 @@ def set_flexure_parameters(
 def plugin_state(
     model: mujoco.MjModel, data: mujoco.MjData, tip_body: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Views into ``data.plugin_state``, fingers ordered like ``tip_body``: (slip integral [m] (n,),
-    contact present (n,) as 0/1, unit normal of the deepest dome–object contact from the dome into the
-    object, world frame (n, 3)), as of the last physics step."""
+    """Views into ``data.plugin_state``, fingers ordered like ``tip_body``, as of the last physics step:
+    (slip integral [m] (n,), contact present (n,) as 0/1, ν_f (n, 3): the unit normal of the deepest
+    dome–object contact from the dome into the object, in the fingertip frame {f}). ν_f keeps its last
+    value while a finger has no contact; after a reset it is the dome apex (0, 0, 1)."""
     inst = int(model.body_plugin[tip_body[0]])
     if inst < 0 or np.any(model.body_plugin[tip_body] != inst):
         raise ValueError("the fingertip bodies do not share one qproll.flexure instance")

@@ -30,6 +30,7 @@ from sim.flexure import make_flexure_backend
 from sim.flexure_plugin import load_flexure_plugin, plugin_state
 from sim.grasp_init import place_grasp
 from sim.sensors import SensorSuite
+from sim.servo import ServoCommand
 
 __all__ = ["SimPlant", "SimTruth"]
 
@@ -92,6 +93,15 @@ def _poses(xpos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
     return T
 
 
+def _reader(a: np.ndarray, adr: np.ndarray):
+    """A zero-argument callable returning ``a[adr]``: a fixed view when ``adr`` is a contiguous run."""
+    adr = np.array(adr, dtype=np.intp)  # MuJoCo's int32 addresses would be converted on every index
+    if adr.size and np.array_equal(adr, np.arange(adr[0], adr[0] + adr.size)):
+        view = a[adr[0] : adr[0] + adr.size]
+        return lambda: view
+    return lambda: a[adr]
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a × b over the last axis (numpy's cross costs ~15 µs per call on small arrays)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
@@ -148,11 +158,6 @@ class SimPlant:
         )
         self.flexure.bind(self.data.qpos, np.zeros(self.model.nv) if self._plugin else self.data.qfrc_applied)
         self.flexure_mode = "plugin" if self._plugin else self.flexure.name
-        # with the plugin: its slip integral and the last step's contact state, views into plugin_state
-        if self._plugin:
-            self._slip_state, self._contact_present, self._contact_normal_w = plugin_state(
-                self.model, self.data, idx.tip_body
-            )
         n = idx.n_fingers
         self._dt = float(self.model.opt.timestep)
         margin = task.hand.joint_limits.position_margin_rad
@@ -160,28 +165,35 @@ class SimPlant:
         self._q_hi = idx.joint_range[:, 1] - margin
         self._dq_max = task.hand.joint_limits.max_velocity_rad_s
         nj = len(idx.joint_names)
-        # Applied targets (q_des; dq_des) as one 2×nj array, so clamping and the servo law are a few
-        # numpy calls per tick: ctrl = q_des + (kd/kp) dq_des = A · (q_des, dq_des).
-        self._des = np.zeros((2, nj))
-        self._q_des, self._dq_des = self._des[0], self._des[1]
-        self._cmd = np.zeros((2, nj))  # the incoming command, clamped in place
-        self._cmd_flat = self._cmd.reshape(-1)
-        self._lo = np.stack([self._q_lo, np.full(nj, -self._dq_max)])
-        self._hi = np.stack([self._q_hi, np.full(nj, self._dq_max)])
-        self._servo_A = np.hstack([np.eye(nj), (idx.kd / idx.kp) * np.eye(nj)])
-        self._des_flat = self._des.reshape(-1)
         ids = np.asarray(idx.actuator_id)
         # the servos are added in joint order, so their controls are one contiguous slice (a view)
         if not np.array_equal(ids, np.arange(ids[0], ids[0] + ids.size)):
             raise RuntimeError("hand servos are not contiguous in the actuator list")
-        self._ctrl = self.data.ctrl[ids[0] : ids[0] + ids.size]
+        self._servo = ServoCommand(
+            np.stack([self._q_lo, np.full(nj, -self._dq_max)]),
+            np.stack([self._q_hi, np.full(nj, self._dq_max)]),
+            idx.kd / idx.kp,
+            self.data.ctrl[ids[0] : ids[0] + ids.size],
+        )
+        # the applied targets (q_des; dq_des)
+        self._des = np.zeros((2, nj))
+        self._q_des, self._dq_des = self._des[0], self._des[1]
+        # The hand's joint coordinates and rates: slices of qpos / qvel (views made once) when contiguous, as
+        # in the composed models; an index otherwise (a fancy index costs a few µs per read).
+        self._q_view = _reader(self.data.qpos, idx.hand_qpos_adr)
+        self._dq_view = _reader(self.data.qvel, idx.hand_dof_adr)
         # Preallocated per-finger buffers for the true tactile state.
         self._T_af = np.tile(np.eye(4), (n, 1, 1))
-        self._R_af0 = np.ascontiguousarray(idx.T_af0[:, :3, :3])
-        self._p_af0 = np.ascontiguousarray(idx.T_af0[:, :3, 3])
-        self._nu_f = np.zeros((n, 3))
-        self._nu_f[:, 2] = 1.0
-        self._in_contact = np.zeros(n, dtype=bool)
+        self._T_af0 = np.ascontiguousarray(idx.T_af0)
+        # The contact state of the last step for the tactile sensors: ν_f per finger (kept while a finger
+        # has no contact) and the contact flags. With the plugin, views into its state (no per-frame work);
+        # on the Python path, filled by a contact-list scan per frame.
+        if self._plugin:
+            self._slip_state, self._in_contact, self._nu_f = plugin_state(self.model, self.data, idx.tip_body)
+        else:
+            self._nu_f = np.zeros((n, 3))
+            self._nu_f[:, 2] = 1.0
+            self._in_contact = np.zeros(n, dtype=bool)
         self._T_wo = np.eye(4)
         # slip per finger [m], a plain list: the per-step update is scalar Python arithmetic
         self._slip = [0.0] * n
@@ -230,7 +242,7 @@ class SimPlant:
         self._q_des[:] = q
         self._dq_des[:] = 0.0
         self._hold_q = None
-        self._apply_ctrl()
+        self._servo.controls(self._des)
         self._slip = [0.0] * idx.n_fingers
         if self._plugin:
             self._slip_state[:] = 0.0
@@ -242,11 +254,9 @@ class SimPlant:
 
     def read(self) -> Observation:
         """Encoders now, the newest delivered tactile and vision frames (each with its capture time)."""
-        d, idx = self.data, self.index
-        q, dq = d.qpos[idx.hand_qpos_adr], d.qvel[idx.hand_dof_adr]
         if self.sensors is None:
             raise RuntimeError("SimPlant.read() before reset()")
-        return self.sensors.observe(d.time, q, dq)
+        return self.sensors.observe(self.data.time, self._q_view(), self._dq_view())
 
     def write(self, command: Command) -> Command:
         """Clamp the targets to the joint limits (shrunk by ``position_margin_rad``) and rates to
@@ -260,36 +270,36 @@ class SimPlant:
             raise ValueError(
                 f"command needs q_des and dq_des of shape ({nj},), got {q_des.shape}, {dq_des.shape}"
             )
-        cmd, flat = self._cmd, self._cmd_flat
-        cmd[0] = q_des
-        cmd[1] = dq_des
-        # One check for both: a NaN or inf anywhere (or an absurd |x| > 1e150) makes this non-finite.
-        if command.mode is CommandMode.HOLD or not math.isfinite(flat.dot(flat)):
-            if command.mode is not CommandMode.HOLD:
+        servo = self._servo
+        servo.cmd[0] = q_des
+        servo.cmd[1] = dq_des
+        hold = command.mode is CommandMode.HOLD
+        mode = command.mode
+        if not hold:
+            finite, n_clamped = servo()
+            if not finite:
                 notes.append("non-finite command replaced by HOLD")
+                hold = True
+            else:
+                self._hold_q = None
+                if n_clamped:
+                    des = servo.des
+                    for k in np.flatnonzero(des[0] != q_des):
+                        notes.append(
+                            f"{self.index.joint_names[k]}: q_des {q_des[k]:.4f} clamped to {des[0, k]:.4f}"
+                        )
+                    for k in np.flatnonzero(des[1] != dq_des):
+                        notes.append(
+                            f"{self.index.joint_names[k]}: dq_des {dq_des[k]:.4f} clamped to {des[1, k]:.4f}"
+                        )
+                self._des[:] = servo.des
+        if hold:
             if self._hold_q is None:
                 self._hold_q = self._q_des.copy()
             self._q_des[:] = self._hold_q
             self._dq_des[:] = 0.0
+            self._servo.controls(self._des)
             mode = CommandMode.HOLD
-        else:
-            self._hold_q = None
-            raw = flat.tobytes()
-            np.maximum(cmd, self._lo, out=cmd)
-            np.minimum(cmd, self._hi, out=cmd)
-            # bytewise comparison: ~0.3 µs, where an elementwise test costs a few µs
-            if flat.tobytes() != raw:
-                for k in np.flatnonzero(cmd[0] != q_des):
-                    notes.append(
-                        f"{self.index.joint_names[k]}: q_des {q_des[k]:.4f} clamped to {cmd[0, k]:.4f}"
-                    )
-                for k in np.flatnonzero(cmd[1] != dq_des):
-                    notes.append(
-                        f"{self.index.joint_names[k]}: dq_des {dq_des[k]:.4f} clamped to {cmd[1, k]:.4f}"
-                    )
-            self._des[:] = cmd
-            mode = command.mode
-        self._apply_ctrl()
         applied = self._des.copy()
         return Command(
             t=command.t, q_des=applied[0], dq_des=applied[1], mode=mode, seq=command.seq, interventions=notes
@@ -345,25 +355,10 @@ class SimPlant:
     # ------------------------------------------------------------------------------------------------
     # Internals
 
-    def _apply_ctrl(self) -> None:
-        # τ = kp(q_des − q) + kd(dq_des − dq) = kp(q_des + (kd/kp) dq_des − q) − kd dq.
-        np.dot(self._servo_A, self._des_flat, out=self._ctrl)
-
-    def _scan_contacts(self, d: mujoco.MjData) -> None:
-        """Fill ν_f and the contact flags (deepest dome–object contact of the last step): from the
-        plugin's contact state, or from ``d``'s contact list on the Python path."""
-        if not self._plugin:
-            self._scan_contact_list(d)
-            return
-        present = self._contact_present > 0.5
-        self._in_contact[:] = present
-        if present.any():
-            R_wf = d.xmat[self.index.tip_body].reshape(-1, 3, 3)
-            nu = np.matmul(R_wf.transpose(0, 2, 1), self._contact_normal_w[:, :, None])[:, :, 0]
-            self._nu_f[present] = nu[present]
-
-    def _scan_contact_list(self, d: mujoco.MjData) -> None:
-        self._in_contact[:] = False
+    def _scan_contact_list(self, d: mujoco.MjData, nu_f: np.ndarray, in_contact: np.ndarray) -> None:
+        """Fill ν_f (n, 3; kept for fingers without contact) and the contact flags (n,) from the deepest
+        dome–object contact of each finger in ``d``'s contact list."""
+        in_contact[:] = False
         if d.ncon == 0:
             return
         con = d.contact
@@ -379,27 +374,23 @@ class SimPlant:
         for i, (_, c, dome_is_geom1) in best.items():
             # The contact normal points from geom1 to geom2; ν points from the dome into the object.
             nrm = frame[c, :3]
-            self._nu_f[i] = xmat[tip[i]].reshape(3, 3).T @ (nrm if dome_is_geom1 else -nrm)
-            self._in_contact[i] = True
-
-    def _update_T_af(self) -> None:
-        f = self.flexure
-        T = self._T_af
-        T[:, :3, :3] = np.matmul(self._R_af0, f.R_f0f)
-        T[:, :3, 3] = np.matmul(self._R_af0, f.s_f0f[:, :, None])[:, :, 0] + self._p_af0
+            nu_f[i] = xmat[tip[i]].reshape(3, 3).T @ (nrm if dome_is_geom1 else -nrm)
+            in_contact[i] = True
 
     def _sample_sensors(self) -> None:
         if self.sensors is None or not self._use_sensors:
             return
         d, idx = self.data, self.index
+        f = self.flexure
         if self._plugin:
-            self.flexure()  # the readings of the current state (the plugin keeps none)
-        self._scan_contacts(d)
-        self._update_T_af()
+            f()  # the readings of the current state (the plugin keeps none)
+        else:
+            self._scan_contact_list(d, self._nu_f, self._in_contact)
+        np.matmul(self._T_af0, f.T_f0f, out=self._T_af)
         T = self._T_wo
         T[:3, :3] = d.xmat[idx.object_body].reshape(3, 3)
         T[:3, 3] = d.xpos[idx.object_body]
-        self.sensors.sample(d.time, self._T_af, self._nu_f, self._in_contact, T)
+        self.sensors.sample(d.time, self._T_af, self._nu_f, self._in_contact, T, f.X_f0f)
 
     def _accumulate_slip(self) -> None:
         """slip_i += ‖tangential relative velocity‖·dt at finger i's dome–object contacts.

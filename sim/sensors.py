@@ -1,8 +1,9 @@
 """Simulated sensors of the plant: Visiflex tactile fingertips, an object-pose tracker, joint encoders.
 
-Pure numpy. The plant calls ``sample`` every physics step with the true state; a sensor keeps a frame only
-when one is due (fixed rate), adds its noise, and stores it in a preallocated ring buffer. ``latest(t)``
-delivers the newest frame whose capture time plus the sensor's latency has passed:
+numpy, except the formation of a noisy tactile frame, which is compiled where a C compiler works
+(:mod:`sim.tactile_form`). The plant calls ``sample`` every physics step with the true state; a sensor
+keeps a frame only when one is due (fixed rate), adds its noise, and stores it in a preallocated ring
+buffer. ``latest(t)`` delivers the newest frame whose capture time plus the sensor's latency has passed:
 
 .. math::  t_\\mathrm{capture} + \\tau_\\mathrm{latency} \\le t.
 
@@ -210,6 +211,9 @@ class TactileSensor:
         stale_after_s: age t − t_capture [s] above which a reading is flagged stale; default latency + 3
             frame periods.
         phase_s: time of the first frame on the frame grid [s].
+        formation: how a noisy frame's measurement is formed: ``"compiled"`` (:mod:`sim.tactile_form`,
+            the same formulas as compiled C, equal to rounding), ``"numpy"``, or ``"auto"`` (compiled where
+            a C compiler works). ``formation_mode`` says which is used.
     """
 
     def __init__(
@@ -222,6 +226,7 @@ class TactileSensor:
         rng: np.random.Generator,
         stale_after_s: float | None = None,
         phase_s: float = 0.0,
+        formation: str = "auto",
     ):
         self.cfg = cfg
         self.finger = int(finger)
@@ -235,6 +240,8 @@ class TactileSensor:
         self._T_f0a = inv_pose(self.T_af0)
         # F^a = M X: the spring law of qproll.flexure with T_wa = I, linear in the deflection X.
         self._M = -Ad(self._T_f0a).T @ self.K_spr
+        self._compiled_form = _tactile_form(formation, self.T_af0, self._M) if cfg.noise else None
+        self.formation_mode = "numpy" if self._compiled_form is None else "compiled"
         self._sigma_X = np.array([cfg.deflection_noise_rad] * 3 + [cfg.deflection_noise_m] * 3)
         self._bias = np.zeros(6)
         self._t_last = math.nan
@@ -245,6 +252,8 @@ class TactileSensor:
         # Captured: the true state and the frame's noise (deflection offset b + n, location angles).
         self._T_true = np.zeros((n, 4, 4))
         self._nu_true = np.zeros((n, 3))
+        self._X_true = np.zeros((n, 6))
+        self._X_known = [False] * n
         self._dX: list[np.ndarray | None] = [None] * n
         self._d_nu = [(0.0, 0.0)] * n
         self._valid = [True] * n
@@ -266,17 +275,29 @@ class TactileSensor:
         """Current deflection bias b (ω, v) [rad, m] (a copy; for tests and logs)."""
         return self._bias.copy()
 
-    def sample(self, t: float, T_af_true: np.ndarray, nu_f_true: np.ndarray, in_contact: bool) -> None:
+    def sample(
+        self,
+        t: float,
+        T_af_true: np.ndarray,
+        nu_f_true: np.ndarray,
+        in_contact: bool,
+        X_true: np.ndarray | None = None,
+    ) -> None:
         """Offer the true state at time ``t`` [s]; a frame is captured only when one is due.
 
         ``T_af_true`` is the fingertip pose in the anchor frame [m], ``nu_f_true`` the unit contact direction
-        from the dome centre in {f}, ``in_contact`` whether the dome touches the object.
+        from the dome centre in {f}, ``in_contact`` whether the dome touches the object. ``X_true``, if
+        given, is the deflection log(T_af0⁻¹ T_af_true)^∨ (ω, v) [rad, m] already known to the caller (the
+        plant's flexure law computes it), so the frame need not take the logarithm again.
         """
         if t < self._clock.next_due_s:
             return
         self._clock.advance(t)
         i = self._ring.push(t)
         self._T_true[i] = T_af_true
+        self._X_known[i] = X_true is not None
+        if X_true is not None:
+            self._X_true[i] = X_true
         self._nu_true[i] = nu_f_true
         self._in_contact[i] = bool(in_contact)
         self._meas[i] = None
@@ -308,10 +329,17 @@ class TactileSensor:
             meas = self._nan_meas
         else:
             T_true, nu = self._T_true[i], self._nu_true[i]
-            # X = qproll.flexure.deflection(T_af0, T_true), with T_af0⁻¹ formed once (the same numbers).
-            X = log_se3(self._T_f0a @ T_true)
+            if self._X_known[i]:
+                X = self._X_true[i].copy()
+            else:
+                # X = qproll.flexure.deflection(T_af0, T_true), with T_af0⁻¹ formed once (the same numbers)
+                X = log_se3(self._T_f0a @ T_true)
             if not self.cfg.noise:
                 meas = (T_true.copy(), nu.copy(), self._M @ X)
+            elif self._compiled_form is not None:
+                meas = self._compiled_form(
+                    X, self._dX[i], nu, self._d_nu[i] if self._in_contact[i] else _NO_TURN
+                )
             else:
                 X += self._dX[i]
                 nu_f = _perturb_direction(nu, self._d_nu[i]) if self._in_contact[i] else nu.copy()
@@ -331,6 +359,22 @@ class TactileSensor:
         return TactileReading(
             self.finger, t_cap, seq, self._in_contact[i], self._valid[i], *self._form(i), stale
         )
+
+
+_NO_TURN = (0.0, 0.0)  # location angles that leave ν unchanged (no contact: no location noise)
+
+
+def _tactile_form(formation: str, T_af0: np.ndarray, M: np.ndarray):
+    """The compiled formation of a sensor (:class:`sim.tactile_form.TactileForm`), or None for numpy."""
+    if formation not in ("auto", "compiled", "numpy"):
+        raise ValueError(f"tactile formation must be 'auto', 'compiled' or 'numpy', got {formation!r}")
+    if formation == "numpy":
+        return None
+    from sim.tactile_form import TactileForm, compiled_available
+
+    if formation == "auto" and not compiled_available():
+        return None
+    return TactileForm(T_af0, M)
 
 
 def _perturb_direction(nu: np.ndarray, d: Sequence[float]) -> np.ndarray:
@@ -505,12 +549,15 @@ class SensorSuite:
         nu_f_true: Sequence[np.ndarray],
         in_contact: Sequence[bool],
         T_wo_true: np.ndarray,
+        X_true: Sequence[np.ndarray] | None = None,
     ) -> None:
-        """Offer the true state at ``t`` [s] to every sensor (per finger: T_af, ν_f, contact flag)."""
+        """Offer the true state at ``t`` [s] to every sensor (per finger: T_af, ν_f, contact flag, and
+        optionally the deflection X, see :meth:`TactileSensor.sample`)."""
         if t < self._next_due_s:
             return
-        for s, T, nu, c in zip(self.tactile, T_af_true, nu_f_true, in_contact, strict=True):
-            s.sample(t, T, nu, c)
+        Xs = [None] * len(self.tactile) if X_true is None else X_true
+        for s, T, nu, c, X in zip(self.tactile, T_af_true, nu_f_true, in_contact, Xs, strict=True):
+            s.sample(t, T, nu, c, X)
         self.vision.sample(t, T_wo_true)
         self._next_due_s = self._earliest_due()
 

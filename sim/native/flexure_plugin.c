@@ -14,10 +14,12 @@
  *   - advance (after the constraint solve), over the dome-object contacts of fingertip i:
  *     slip_i += |tangential relative velocity| dt, read from efc_vel (the tangential rows of an
  *     elliptic-cone contact are the relative surface velocity along the contact tangents); and the
- *     step's contact state for the tactile sensors: contact present, and the unit normal of the
- *     deepest contact pointing from the dome into the object (world frame).
+ *     step's contact state for the tactile sensors: contact present, and nu_f, the unit normal of
+ *     the deepest contact pointing from the dome into the object, in the fingertip frame {f} (the
+ *     tactile sensor's contact location); it keeps its last value while there is no contact.
  * Plugin state, fingertips in the order of their body ids (n of them):
- *   [0, n) slip integral [m] | [n, 2n) contact present (0/1) | [2n, 5n) contact normal (x, y, z).
+ *   [0, n) slip integral [m] | [n, 2n) contact present (0/1) | [2n, 5n) nu_f (x, y, z);
+ * reset: slip 0, no contact, nu_f = the dome apex (0, 0, 1).
  */
 
 #include <math.h>
@@ -30,9 +32,12 @@
 #endif
 
 #define QP_K_SIZE 36
+/* outputs of the law: tau, then readings the plugin does not use (left NULL, so not computed) */
+#define QP_LAW_MAX_OUT 8
 #define QP_NUSER (QP_K_SIZE + 1)
 
 int qproll_flexure_law(const double** arg, double** res, long long int* iw, double* w, int mem);
+long long int qproll_flexure_law_n_out(void);
 
 static int is_tip(const mjModel* m, int body, int instance) { return m->body_plugin[body] == instance; }
 
@@ -58,6 +63,10 @@ static int init(const mjModel* m, mjData* d, int instance) {
   (void)d;
   if (n_tips(m, instance) > QP_MAX_TIPS) {
     mju_warning("qproll.flexure: too many fingertips on one instance");
+    return -1;
+  }
+  if (qproll_flexure_law_n_out() > QP_LAW_MAX_OUT) {
+    mju_warning("qproll.flexure: the law has more outputs than the plugin passes");
     return -1;
   }
   if (m->nuser_body < QP_NUSER) {
@@ -92,6 +101,7 @@ static void reset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int
   (void)plugin_data;
   int n = n_tips(m, instance);
   for (int i = 0; i < QP_STATE_PER_TIP * n; i++) plugin_state[i] = 0.0;
+  for (int i = 0; i < n; i++) plugin_state[2 * n + 3 * i + 2] = 1.0;
 }
 
 static void compute(const mjModel* m, mjData* d, int instance, int capability_bit) {
@@ -99,7 +109,7 @@ static void compute(const mjModel* m, mjData* d, int instance, int capability_bi
   double tau[6];
   double w[QP_FLEXURE_SZ_W + 1];
   const double* arg[2];
-  double* res[3] = {tau, NULL, NULL};
+  double* res[QP_LAW_MAX_OUT] = {tau};
   for (int b = 0; b < m->nbody; b++) {
     if (!is_tip(m, b, instance)) continue;
     int j = m->body_jntadr[b];
@@ -136,11 +146,16 @@ static void advance(const mjModel* m, mjData* d, int instance) {
     if (tip < 0) continue;
     int i = tip_slot(m, tip, instance);
     if (con->dist < depth[i]) {
-      /* the contact normal points from geom1 to geom2 */
+      /* the contact normal points from geom1 to geom2; nu_f = R_wf^T n, R_wf of this step's
+       * kinematics (row-major xmat) */
       mjtNum sign = tip == b1 ? 1.0 : -1.0;
+      const mjtNum* R = d->xmat + 9 * tip;
       depth[i] = con->dist;
       present[i] = 1.0;
-      for (int k = 0; k < 3; k++) normal[3 * i + k] = sign * con->frame[k];
+      for (int k = 0; k < 3; k++) {
+        normal[3 * i + k] =
+            sign * (R[k] * con->frame[0] + R[3 + k] * con->frame[1] + R[6 + k] * con->frame[2]);
+      }
     }
     int a = con->efc_address;
     if (a < 0 || con->dim < 3) continue;

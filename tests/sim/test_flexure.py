@@ -71,8 +71,12 @@ def test_backends_match_the_reference(scale):
         assert np.abs(out_n[a : a + 6] - tau).max() <= tol
         assert np.allclose(comp.F_f0[i], F, rtol=0, atol=tol)
         T = flexure_pose(qpos[a : a + 6])
-        assert np.allclose(comp.R_f0f[i], T[:3, :3], atol=1e-15)
-        assert np.allclose(comp.s_f0f[i], T[:3, 3], atol=1e-15)
+        X = log_se3(T)
+        for b in (comp, nump):  # the readings: pose and deflection X = log(T_f0f)^∨
+            assert np.allclose(b.T_f0f[i], T, rtol=0, atol=1e-15)
+            assert np.allclose(b.R_f0f[i], T[:3, :3], rtol=0, atol=1e-15)
+            assert np.allclose(b.s_f0f[i], T[:3, 3], rtol=0, atol=1e-15)
+            assert np.allclose(b.X_f0f[i], X, rtol=0, atol=1e-15 * max(1.0, np.abs(X).max()))
     # entries that are not flexure coordinates are never written
     mask = np.ones(25, dtype=bool)
     for a in qadr:

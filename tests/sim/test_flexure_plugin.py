@@ -97,12 +97,13 @@ def test_contact_state_is_that_of_the_contact_list():
             a = plant.index.flex_qpos_adr[0]
             plant.data.qpos[a : a + 3] -= 0.005 * plant._nu_f[0]
             plant.step(0.001)
-        plant._scan_contacts(plant.data)
-        nu, flags = plant._nu_f.copy(), plant._in_contact.copy()
-        plant._scan_contact_list(plant.data)
-        assert np.array_equal(flags, plant._in_contact)
+        nu, flags = plant._nu_f.copy(), plant._in_contact > 0.5
+        nu_scan, flags_scan = np.full((3, 3), np.nan), np.zeros(3, dtype=bool)
+        plant._scan_contact_list(plant.data, nu_scan, flags_scan)
+        assert np.array_equal(flags, flags_scan)
         assert flags.tolist() == ([False, True, True] if lift else [True, True, True])
-        assert np.allclose(nu[flags], plant._nu_f[flags], rtol=0, atol=1e-15)
+        assert np.allclose(nu[flags], nu_scan[flags], rtol=0, atol=1e-15)
+        assert np.allclose(np.linalg.norm(nu, axis=1), 1.0, rtol=0, atol=1e-14)
 
 
 def test_slip_state_follows_copy_and_reset():
@@ -119,7 +120,9 @@ def test_slip_state_follows_copy_and_reset():
     mujoco.mj_copyData(d2, m, plant.data)
     assert np.array_equal(plugin_state(m, d2, idx.tip_body)[0], s)
     mujoco.mj_resetData(m, d2)
-    assert not any(x.any() for x in plugin_state(m, d2, idx.tip_body))
+    slip, present, nu_f = plugin_state(m, d2, idx.tip_body)
+    assert not slip.any() and not present.any()
+    assert np.array_equal(nu_f, np.tile([0.0, 0.0, 1.0], (3, 1)))  # the dome apex
     assert s.min() > 2.0 * fresh.slip_m.max()
     plant.reset()
     assert np.array_equal(plant.slip_m, fresh.slip_m)

@@ -215,6 +215,28 @@ def test_seeds_reproduce_and_differ():
     assert min(diff) > 0.0
 
 
+def test_a_deflection_given_by_the_caller_forms_the_same_readings():
+    """sample(..., X_true) (the plant passes its flexure law's deflection) skips the logarithm of the
+    frame; the readings equal those formed from the pose alone, with noise on and off."""
+    for cfg in ({"noise": False}, {"bias_drift_per_sqrt_s": 1e-4}):
+        a, b = _tactile(5, **cfg), _tactile(5, **cfg)
+        period = 1.0 / a.cfg.rate_hz
+        for k in range(30):
+            t = k * period
+            X = DEFLECTION * (1.0 + 0.1 * k)
+            T = T_AF0 @ lie.exp_se3(X)
+            a.sample(t, T, NU, True)
+            b.sample(t, T, NU, True, X_true=lie.log_se3(lie.inv_pose(T_AF0) @ T))
+            ra, rb = a.latest(t + a.cfg.latency_s), b.latest(t + b.cfg.latency_s)
+            for x, y in ((ra.T_af, rb.T_af), (ra.F_con_a, rb.F_con_a), (ra.nu_f, rb.nu_f)):
+                np.testing.assert_array_equal(x, y)
+        # the sensor uses the given X, not a logarithm of its own: a different X changes the wrench
+        c = _tactile(5, **cfg)
+        c.sample(0.0, T_AF, NU, True, X_true=2.0 * DEFLECTION)
+        r = c.latest(c.cfg.latency_s)
+        assert np.abs(r.F_con_a - _frames(_tactile(5, **cfg), 1)[0].F_con_a).max() > 1e-3
+
+
 # -------------------------------------------------------------------------------------- noise statistics
 
 

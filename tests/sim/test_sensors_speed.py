@@ -93,7 +93,7 @@ class _ReferenceVision(_Frames):
         self.frames.append((t, (T,)))
 
 
-def _assert_tactile(r, expected, finger: int) -> None:
+def _assert_tactile(r, expected, finger: int, exact: bool = True) -> None:
     if expected is None:
         assert (r.seq, r.valid, r.stale, r.in_contact, r.t_capture) == (-1, False, True, False, -math.inf)
         assert np.all(np.isnan(r.T_af)) and np.all(np.isnan(r.nu_f)) and np.all(np.isnan(r.F_con_a))
@@ -107,10 +107,11 @@ def _assert_tactile(r, expected, finger: int) -> None:
         valid,
         stale,
     )
-    # bit for bit: the same formulas on the same numbers
-    np.testing.assert_array_equal(r.T_af, T_af)
-    np.testing.assert_array_equal(r.nu_f, nu_f)
-    np.testing.assert_array_equal(r.F_con_a, F)
+    for x, y in ((r.T_af, T_af), (r.nu_f, nu_f), (r.F_con_a, F)):
+        if exact:  # bit for bit: the same formulas on the same numbers
+            np.testing.assert_array_equal(x, y)
+        else:  # the same formulas compiled: equal to rounding (NaN where the reference has NaN)
+            np.testing.assert_allclose(x, y, rtol=0, atol=2e-15 * max(1.0, np.nanmax(np.abs(y), initial=0)))
 
 
 def _assert_vision(r, expected) -> None:
@@ -142,10 +143,14 @@ def _query_times(rng: np.random.Generator, j: int, t: float) -> list[float]:
         ({"latency_s": 0.025}, None, 0.04),
     ],
 )
-def test_tactile_readings_equal_the_uncached_reference(cfg, stale_after_s, dt):
+@pytest.mark.parametrize("formation", ["numpy", "compiled"])
+def test_tactile_readings_equal_the_uncached_reference(cfg, stale_after_s, dt, formation):
     rng = np.random.default_rng(1)
     c = TactileSensorConfig(**cfg)
-    s = TactileSensor(c, 2, K, T_AF0, 0.0127, np.random.default_rng(5), stale_after_s, phase_s=0.003)
+    s = TactileSensor(
+        c, 2, K, T_AF0, 0.0127, np.random.default_rng(5), stale_after_s, phase_s=0.003, formation=formation
+    )
+    exact = s.formation_mode == "numpy"
     ref = _ReferenceTactile(c, 5, s.stale_after_s)
     vc = VisionSensorConfig(**{k: cfg[k] for k in ("noise", "latency_s", "rate_hz") if k in cfg})
     v = VisionSensor(vc, np.random.default_rng(6), stale_after_s, phase_s=0.003)
@@ -165,7 +170,7 @@ def test_tactile_readings_equal_the_uncached_reference(cfg, stale_after_s, dt):
             s.sample(t, T, nu, in_contact)
             v.sample(t, T_wo)
         for tq in _query_times(rng, j, t):
-            _assert_tactile(s.latest(tq), ref.latest(tq), 2)
+            _assert_tactile(s.latest(tq), ref.latest(tq), 2, exact)
             _assert_vision(v.latest(tq), ref_v.latest(tq))
     assert len(ref.frames) > 10 and len(ref_v.frames) > 5
 

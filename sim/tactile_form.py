@@ -1,0 +1,115 @@
+"""The measurement of one noisy tactile frame, as compiled C: the formation step of
+:class:`sim.sensors.TactileSensor`.
+
+Given the true deflection X and contact direction ν of a captured frame and the frame's noise (deflection
+offset δX = bias + n, location angles d), it forms (docs/sensors.md)
+
+    X̂ = X + δX,   T̂_af = T_af0 exp(X̂),   F̂^a = M X̂  (M = −Ad_{T_f0a}ᵀ K),
+    ν̂ = exp([δ]) ν,  δ = d₁ t₁ + d₂ t₂  (t₁, t₂ the tangent pair of sim.sensors._perturb_direction).
+
+In numpy these are some twenty small operations (~60 µs per frame and finger on a slow machine, 3 fingers
+at 60 Hz); compiled they are one evaluation on preallocated arrays. The exponential is
+:func:`qproll.qp.physics_sx.exp_se3` (series, exact to rounding for rotations below 2 rad); results agree
+with the numpy formation to rounding (tests/sim/test_sensors_speed.py).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from qproll._codegen_cache import compile_or_reason
+
+__all__ = ["TactileForm", "compiled_available"]
+
+_NAME = "qproll_tactile_form"
+_CFLAGS = ("-O3", "-ffp-contract=off", "-fPIC", "-shared")
+
+
+def _casadi_function():
+    """Inputs X (6), δX (6), ν (3), d (2), T_af0 (16, row-major), M (36, column-major); outputs T̂_af (16,
+    row-major), F̂^a (6), ν̂ (3)."""
+    import casadi as ca
+
+    from qproll.qp.physics_sx import exp_se3
+
+    X, dX, nu, dn = ca.SX.sym("X", 6), ca.SX.sym("dX", 6), ca.SX.sym("nu", 3), ca.SX.sym("d", 2)
+    T0, M = ca.SX.sym("T_af0", 16), ca.SX.sym("M", 36)
+    Xh = X + dX
+    R, p = exp_se3(np.array([Xh[k] for k in range(6)], dtype=object))
+    T_ff = ca.vertcat(
+        *[ca.horzcat(*[R[r, k] for k in range(3)], p[r]) for r in range(3)], ca.DM([[0.0, 0.0, 0.0, 1.0]])
+    )
+    T = ca.mtimes(ca.reshape(T0, 4, 4).T, T_ff)  # T0 is row-major: its column-major reshape is T_af0ᵀ
+    F = ca.mtimes(ca.reshape(M, 6, 6), Xh)
+    # ν̂: the tangent t₁ = ν × e_k for the axis e_k least aligned with ν, t₂ = ν × t₁; δ × ν = d₁t₂ − d₂t₁
+    x, y, z = nu[0], nu[1], nu[2]
+    ax, ay, az = ca.fabs(x), ca.fabs(y), ca.fabs(z)
+    t1 = ca.if_else(
+        ca.logic_and(ax <= ay, ax <= az),
+        ca.vertcat(0.0, z, -y),
+        ca.if_else(ay <= az, ca.vertcat(-z, 0.0, x), ca.vertcat(y, -x, 0.0)),
+    )
+    t1 = t1 / ca.sqrt(ca.dot(t1, t1))
+    t2 = ca.cross(nu, t1)
+    a = ca.sqrt(dn[0] * dn[0] + dn[1] * dn[1])
+    a_safe = ca.if_else(a == 0.0, 1.0, a)
+    nu_hat = ca.cos(a) * nu + (ca.sin(a_safe) / a_safe) * (dn[0] * t2 - dn[1] * t1)
+    nu_hat = ca.if_else(a == 0.0, nu, nu_hat)
+    return ca.Function(_NAME, [X, dX, nu, dn, T0, M], [ca.reshape(T.T, 16, 1), F, nu_hat])
+
+
+@functools.cache
+def _external():
+    """(casadi external, note), or (None, reason) where nothing can be compiled."""
+    import casadi as ca
+
+    fun = _casadi_function()
+    so, note = compile_or_reason(fun, flags=_CFLAGS)
+    if so is None:
+        return None, note
+    return ca.external(_NAME, str(so)), note
+
+
+def compiled_available() -> bool:
+    """Whether the compiled formation can be used here (builds it, once per process, if needed)."""
+    return _external()[0] is not None
+
+
+class TactileForm:
+    """The compiled formation for one sensor (its T_af0 and M fixed), bound to preallocated arrays.
+
+    Raises:
+        RuntimeError: no C compiler, or the compilation failed.
+    """
+
+    def __init__(self, T_af0: np.ndarray, M: np.ndarray):
+        fun, note = _external()
+        if fun is None:
+            raise RuntimeError(note)
+        self._X, self._dX, self._nu, self._d = np.zeros(6), np.zeros(6), np.zeros(3), np.zeros(2)
+        self._T0 = np.ascontiguousarray(T_af0, dtype=float).reshape(16)
+        self._M = np.ascontiguousarray(np.asarray(M, dtype=float).T).reshape(36)  # column-major
+        self._T, self._F, self._nu_hat = np.zeros((4, 4)), np.zeros(6), np.zeros(3)
+        args = (self._X, self._dX, self._nu, self._d, self._T0, self._M)
+        res = (self._T, self._F, self._nu_hat)
+        buf, self._ev = fun.buffer()
+        self._views = [memoryview(a.reshape(-1)) for a in (*args, *res)]  # must outlive the buffer's use
+        for i in range(len(args)):
+            buf.set_arg(i, self._views[i])
+        for i in range(len(res)):
+            buf.set_res(i, self._views[len(args) + i])
+        self._buf = buf
+
+    def __call__(
+        self, X: np.ndarray, dX: np.ndarray, nu: np.ndarray, d: tuple[float, float]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(T̂_af (4×4), ν̂ (3), F̂^a (6)) as new arrays, for deflection X, offset δX, direction ν and
+        location angles d (0, 0 leaves ν unchanged)."""
+        self._X[:] = X
+        self._dX[:] = dX
+        self._nu[:] = nu
+        self._d[0], self._d[1] = d
+        self._ev()
+        return self._T.copy(), self._nu_hat.copy(), self._F.copy()
