@@ -94,12 +94,13 @@ def _poses(xpos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
 
 
 def _reader(a: np.ndarray, adr: np.ndarray):
-    """A zero-argument callable returning ``a[adr]``: a fixed view when ``adr`` is a contiguous run."""
+    """(a zero-argument callable returning ``a[adr]``, whether it returns a new array each call): a fixed
+    view when ``adr`` is a contiguous run, an indexed copy otherwise."""
     adr = np.array(adr, dtype=np.intp)  # MuJoCo's int32 addresses would be converted on every index
     if adr.size and np.array_equal(adr, np.arange(adr[0], adr[0] + adr.size)):
         view = a[adr[0] : adr[0] + adr.size]
-        return lambda: view
-    return lambda: a[adr]
+        return (lambda: view), False
+    return (lambda: a[adr]), True
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -180,8 +181,9 @@ class SimPlant:
         self._q_des, self._dq_des = self._des[0], self._des[1]
         # The hand's joint coordinates and rates: slices of qpos / qvel (views made once) when contiguous, as
         # in the composed models; an index otherwise (a fancy index costs a few µs per read).
-        self._q_view = _reader(self.data.qpos, idx.hand_qpos_adr)
-        self._dq_view = _reader(self.data.qvel, idx.hand_dof_adr)
+        self._q_view, q_fresh = _reader(self.data.qpos, idx.hand_qpos_adr)
+        self._dq_view, dq_fresh = _reader(self.data.qvel, idx.hand_dof_adr)
+        self._joints_fresh = q_fresh and dq_fresh  # the encoders may keep the arrays without copying
         # Preallocated per-finger buffers for the true tactile state.
         self._T_af = np.tile(np.eye(4), (n, 1, 1))
         self._T_af0 = np.ascontiguousarray(idx.T_af0)
@@ -256,7 +258,7 @@ class SimPlant:
         """Encoders now, the newest delivered tactile and vision frames (each with its capture time)."""
         if self.sensors is None:
             raise RuntimeError("SimPlant.read() before reset()")
-        return self.sensors.observe(self.data.time, self._q_view(), self._dq_view())
+        return self.sensors.observe(self.data.time, self._q_view(), self._dq_view(), self._joints_fresh)
 
     def write(self, command: Command) -> Command:
         """Clamp the targets to the joint limits (shrunk by ``position_margin_rad``) and rates to

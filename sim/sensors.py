@@ -240,22 +240,23 @@ class TactileSensor:
         self._T_f0a = inv_pose(self.T_af0)
         # F^a = M X: the spring law of qproll.flexure with T_wa = I, linear in the deflection X.
         self._M = -Ad(self._T_f0a).T @ self.K_spr
-        self._compiled_form = _tactile_form(formation, self.T_af0, self._M) if cfg.noise else None
-        self.formation_mode = "numpy" if self._compiled_form is None else "compiled"
         self._sigma_X = np.array([cfg.deflection_noise_rad] * 3 + [cfg.deflection_noise_m] * 3)
+        self._compiled_form = (
+            _tactile_form(formation, self.T_af0, self._M, self._sigma_X) if cfg.noise else None
+        )
+        self.formation_mode = "numpy" if self._compiled_form is None else "compiled"
         self._bias = np.zeros(6)
         self._t_last = math.nan
-        # The frame's 14 normals, drawn in place, and views of their parts: noise n, bias step, location.
-        self._w = np.empty(14)
-        self._w_n, self._w_b, self._w_nu = self._w[:6], self._w[6:12], self._w[12:14]
         n = self._ring.capacity
         # Captured: the true state and the frame's noise (deflection offset b + n, location angles).
         self._T_true = np.zeros((n, 4, 4))
         self._nu_true = np.zeros((n, 3))
         self._X_true = np.zeros((n, 6))
         self._X_known = [False] * n
-        self._dX: list[np.ndarray | None] = [None] * n
-        self._d_nu = [(0.0, 0.0)] * n
+        # The frame's noise: its 14 normals (deflection noise n, bias step, location angles), drawn in place,
+        # and the bias b after the frame's step; the offset b + σ∘n is formed with the measurement.
+        self._w = np.zeros((n, 14))
+        self._bias_at = np.zeros((n, 6))
         self._valid = [True] * n
         self._in_contact = [False] * n
         # Formed on first delivery: (T_af, nu_f, F_con_a), read-only; None until then.
@@ -294,10 +295,11 @@ class TactileSensor:
             return
         self._clock.advance(t)
         i = self._ring.push(t)
-        self._T_true[i] = T_af_true
-        self._X_known[i] = X_true is not None
-        if X_true is not None:
+        known = self._X_known[i] = X_true is not None
+        if known:
             self._X_true[i] = X_true
+        if not known or not self.cfg.noise:  # a noisy frame of known X is formed from X alone
+            self._T_true[i] = T_af_true
         self._nu_true[i] = nu_f_true
         self._in_contact[i] = bool(in_contact)
         self._meas[i] = None
@@ -307,17 +309,15 @@ class TactileSensor:
 
     def _draw_noise(self, i: int, t: float) -> None:
         cfg = self.cfg
+        w = self._w[i]
         # One fixed-size draw per frame keeps the stream aligned whatever the branch taken below.
-        self._rng.standard_normal(out=self._w)
+        self._rng.standard_normal(out=w)
         u = self._rng.random()
         if self._t_last == self._t_last:  # not the first frame
-            self._bias += (cfg.bias_drift_per_sqrt_s * math.sqrt(t - self._t_last)) * self._w_b
+            self._bias += (cfg.bias_drift_per_sqrt_s * math.sqrt(t - self._t_last)) * w[6:12]
         self._t_last = t
         self._valid[i] = u >= cfg.dropout_probability
-        self._dX[i] = self._bias + self._sigma_X * self._w_n
-        # two plain floats (the same products as numpy's), read by _perturb_direction as floats anyway
-        w1, w2 = self._w_nu.tolist()
-        self._d_nu[i] = (cfg.location_noise_rad * w1, cfg.location_noise_rad * w2)
+        self._bias_at[i] = self._bias
 
     def _form(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The measurement (T_af, nu_f, F_con_a) of slot ``i``, formed from its captured true state (once
@@ -328,21 +328,23 @@ class TactileSensor:
         if not self._valid[i]:
             meas = self._nan_meas
         else:
-            T_true, nu = self._T_true[i], self._nu_true[i]
+            cfg, T_true, nu, w = self.cfg, self._T_true[i], self._nu_true[i], self._w[i]
             if self._X_known[i]:
-                X = self._X_true[i].copy()
+                X = self._X_true[i]
             else:
                 # X = qproll.flexure.deflection(T_af0, T_true), with T_af0⁻¹ formed once (the same numbers)
                 X = log_se3(self._T_f0a @ T_true)
-            if not self.cfg.noise:
+            # location noise only where there is a contact to locate
+            sigma_nu = cfg.location_noise_rad if self._in_contact[i] else 0.0
+            if not cfg.noise:
                 meas = (T_true.copy(), nu.copy(), self._M @ X)
             elif self._compiled_form is not None:
-                meas = self._compiled_form(
-                    X, self._dX[i], nu, self._d_nu[i] if self._in_contact[i] else _NO_TURN
-                )
+                meas = self._compiled_form(X, self._bias_at[i], w, nu, sigma_nu)
             else:
-                X += self._dX[i]
-                nu_f = _perturb_direction(nu, self._d_nu[i]) if self._in_contact[i] else nu.copy()
+                X = X + (self._bias_at[i] + self._sigma_X * w[:6])
+                # two plain floats (the same products as numpy's)
+                d = (sigma_nu * float(w[12]), sigma_nu * float(w[13]))
+                nu_f = _perturb_direction(nu, d) if sigma_nu != 0.0 else nu.copy()
                 meas = (self.T_af0 @ exp_se3(X), nu_f, self._M @ X)
             for a in meas:
                 _frozen(a)
@@ -361,10 +363,7 @@ class TactileSensor:
         )
 
 
-_NO_TURN = (0.0, 0.0)  # location angles that leave ν unchanged (no contact: no location noise)
-
-
-def _tactile_form(formation: str, T_af0: np.ndarray, M: np.ndarray):
+def _tactile_form(formation: str, T_af0: np.ndarray, M: np.ndarray, sigma_X: np.ndarray):
     """The compiled formation of a sensor (:class:`sim.tactile_form.TactileForm`), or None for numpy."""
     if formation not in ("auto", "compiled", "numpy"):
         raise ValueError(f"tactile formation must be 'auto', 'compiled' or 'numpy', got {formation!r}")
@@ -374,7 +373,7 @@ def _tactile_form(formation: str, T_af0: np.ndarray, M: np.ndarray):
 
     if formation == "auto" and not compiled_available():
         return None
-    return TactileForm(T_af0, M)
+    return TactileForm(T_af0, M, sigma_X)
 
 
 def _perturb_direction(nu: np.ndarray, d: Sequence[float]) -> np.ndarray:
@@ -469,17 +468,19 @@ class Encoders:
         self._rng = rng
         self._seq = -1
 
-    def read(self, t: float, q: np.ndarray, dq: np.ndarray) -> JointReading:
+    def read(self, t: float, q: np.ndarray, dq: np.ndarray, owned: bool = False) -> JointReading:
         """Joint positions [rad or m] and rates [rad/s or m/s] captured at ``t`` [s]; ``seq`` counts reads.
 
-        The reading owns its arrays (copies, writable): q changes every tick, so there is nothing to share.
+        The reading owns its arrays (writable): q changes every tick, so there is nothing to share. They are
+        copies of ``q`` and ``dq``, unless ``owned`` says those are new float64 arrays that the caller hands
+        over (the plant's indexed reads of MuJoCo's state).
         """
         self._seq += 1
-        q_hat = _float_copy(q)
+        q_hat = q if owned else _float_copy(q)
         if self.cfg.noise_rad > 0.0:
             q_hat += self.cfg.noise_rad * self._rng.standard_normal(q_hat.shape)
         # Field order of qproll.plant.JointReading (positional: half the cost of keywords).
-        return JointReading(float(t), self._seq, q_hat, _float_copy(dq))
+        return JointReading(float(t), self._seq, q_hat, dq if owned else _float_copy(dq))
 
 
 def _float_copy(x: np.ndarray) -> np.ndarray:
@@ -561,13 +562,17 @@ class SensorSuite:
         self.vision.sample(t, T_wo_true)
         self._next_due_s = self._earliest_due()
 
-    def observe(self, t: float, q: np.ndarray, dq: np.ndarray) -> Observation:
-        """The observation at ``t`` [s]: encoders read now, the newest delivered tactile and vision frames.
+    def observe(self, t: float, q: np.ndarray, dq: np.ndarray, owned: bool = False) -> Observation:
+        """The observation at ``t`` [s]: encoders read now (``owned`` as in :meth:`Encoders.read`), the
+        newest delivered tactile and vision frames.
 
         A new Observation and tactile list every call; the tactile and vision readings in it are the
         sensors' shared read-only snapshots (see the module docstring).
         """
         # Field order of qproll.plant.Observation.
         return Observation(
-            float(t), self.encoders.read(t, q, dq), [s.latest(t) for s in self.tactile], self.vision.latest(t)
+            float(t),
+            self.encoders.read(t, q, dq, owned),
+            [s.latest(t) for s in self.tactile],
+            self.vision.latest(t),
         )

@@ -1,11 +1,13 @@
 """The measurement of one noisy tactile frame, as compiled C: the formation step of
 :class:`sim.sensors.TactileSensor`.
 
-Given the true deflection X and contact direction ν of a captured frame and the frame's noise (deflection
-offset δX = bias + n, location angles d), it forms (docs/sensors.md)
+Given the true deflection X and contact direction ν of a captured frame and the frame's noise (the bias b
+after the frame's random-walk step, its 14 standard normals w: deflection noise w₁…₆, bias step w₇…₁₂,
+location angles w₁₃, w₁₄), it forms (docs/sensors.md)
 
-    X̂ = X + δX,   T̂_af = T_af0 exp(X̂),   F̂^a = M X̂  (M = −Ad_{T_f0a}ᵀ K),
-    ν̂ = exp([δ]) ν,  δ = d₁ t₁ + d₂ t₂  (t₁, t₂ the tangent pair of sim.sensors._perturb_direction).
+    X̂ = X + (b + σ_X∘w₁…₆),   T̂_af = T_af0 exp(X̂),   F̂^a = M X̂  (M = −Ad_{T_f0a}ᵀ K),
+    ν̂ = exp([δ]) ν,  δ = σ_ν (w₁₃ t₁ + w₁₄ t₂)  (t₁, t₂ the tangent pair of sim.sensors._perturb_direction;
+    σ_ν = 0 leaves ν unchanged).
 
 In numpy these are some twenty small operations (~60 µs per frame and finger on a slow machine, 3 fingers
 at 60 Hz); compiled they are one evaluation on preallocated arrays. The exponential is
@@ -28,15 +30,21 @@ _CFLAGS = ("-O3", "-ffp-contract=off", "-fPIC", "-shared")
 
 
 def _casadi_function():
-    """Inputs X (6), δX (6), ν (3), d (2), T_af0 (16, row-major), M (36, column-major); outputs T̂_af (16,
-    row-major), F̂^a (6), ν̂ (3)."""
+    """Inputs X (6), b (6), w (14), ν (3), σ_ν (1), T_af0 (16, row-major), M (36, column-major), σ_X (6);
+    outputs T̂_af (16, row-major), F̂^a (6), ν̂ (3)."""
     import casadi as ca
 
     from qproll.qp.physics_sx import exp_se3
 
-    X, dX, nu, dn = ca.SX.sym("X", 6), ca.SX.sym("dX", 6), ca.SX.sym("nu", 3), ca.SX.sym("d", 2)
-    T0, M = ca.SX.sym("T_af0", 16), ca.SX.sym("M", 36)
-    Xh = X + dX
+    X, b, w, nu = ca.SX.sym("X", 6), ca.SX.sym("b", 6), ca.SX.sym("w", 14), ca.SX.sym("nu", 3)
+    s_nu, T0, M, s_X = (
+        ca.SX.sym("sigma_nu"),
+        ca.SX.sym("T_af0", 16),
+        ca.SX.sym("M", 36),
+        ca.SX.sym("sigma_X", 6),
+    )
+    Xh = X + (b + s_X * w[:6])
+    dn = s_nu * w[12:14]
     R, p = exp_se3(np.array([Xh[k] for k in range(6)], dtype=object))
     T_ff = ca.vertcat(
         *[ca.horzcat(*[R[r, k] for k in range(3)], p[r]) for r in range(3)], ca.DM([[0.0, 0.0, 0.0, 1.0]])
@@ -57,7 +65,7 @@ def _casadi_function():
     a_safe = ca.if_else(a == 0.0, 1.0, a)
     nu_hat = ca.cos(a) * nu + (ca.sin(a_safe) / a_safe) * (dn[0] * t2 - dn[1] * t1)
     nu_hat = ca.if_else(a == 0.0, nu, nu_hat)
-    return ca.Function(_NAME, [X, dX, nu, dn, T0, M], [ca.reshape(T.T, 16, 1), F, nu_hat])
+    return ca.Function(_NAME, [X, b, w, nu, s_nu, T0, M, s_X], [ca.reshape(T.T, 16, 1), F, nu_hat])
 
 
 @functools.cache
@@ -78,21 +86,23 @@ def compiled_available() -> bool:
 
 
 class TactileForm:
-    """The compiled formation for one sensor (its T_af0 and M fixed), bound to preallocated arrays.
+    """The compiled formation for one sensor (its T_af0, M and σ_X fixed), bound to preallocated arrays.
 
     Raises:
         RuntimeError: no C compiler, or the compilation failed.
     """
 
-    def __init__(self, T_af0: np.ndarray, M: np.ndarray):
+    def __init__(self, T_af0: np.ndarray, M: np.ndarray, sigma_X: np.ndarray):
         fun, note = _external()
         if fun is None:
             raise RuntimeError(note)
-        self._X, self._dX, self._nu, self._d = np.zeros(6), np.zeros(6), np.zeros(3), np.zeros(2)
+        self._X, self._b, self._w, self._nu = np.zeros(6), np.zeros(6), np.zeros(14), np.zeros(3)
+        self._s_nu = np.zeros(1)
         self._T0 = np.ascontiguousarray(T_af0, dtype=float).reshape(16)
         self._M = np.ascontiguousarray(np.asarray(M, dtype=float).T).reshape(36)  # column-major
+        self._s_X = np.array(sigma_X, dtype=float).reshape(6)
         self._T, self._F, self._nu_hat = np.zeros((4, 4)), np.zeros(6), np.zeros(3)
-        args = (self._X, self._dX, self._nu, self._d, self._T0, self._M)
+        args = (self._X, self._b, self._w, self._nu, self._s_nu, self._T0, self._M, self._s_X)
         res = (self._T, self._F, self._nu_hat)
         buf, self._ev = fun.buffer()
         self._views = [memoryview(a.reshape(-1)) for a in (*args, *res)]  # must outlive the buffer's use
@@ -103,13 +113,14 @@ class TactileForm:
         self._buf = buf
 
     def __call__(
-        self, X: np.ndarray, dX: np.ndarray, nu: np.ndarray, d: tuple[float, float]
+        self, X: np.ndarray, b: np.ndarray, w: np.ndarray, nu: np.ndarray, sigma_nu: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(T̂_af (4×4), ν̂ (3), F̂^a (6)) as new arrays, for deflection X, offset δX, direction ν and
-        location angles d (0, 0 leaves ν unchanged)."""
+        """(T̂_af (4×4), ν̂ (3), F̂^a (6)) as new arrays, for deflection X, bias b, normals w, direction ν
+        and location noise σ_ν [rad] (0 leaves ν unchanged)."""
         self._X[:] = X
-        self._dX[:] = dX
+        self._b[:] = b
+        self._w[:] = w
         self._nu[:] = nu
-        self._d[0], self._d[1] = d
+        self._s_nu[0] = sigma_nu
         self._ev()
         return self._T.copy(), self._nu_hat.copy(), self._F.copy()

@@ -59,3 +59,18 @@ def test_reset_is_repeatable():
     assert all(np.array_equal(a.F_con_a, b.F_con_a) for a, b in zip(o1.tactile, o2.tactile, strict=True))
     o3 = plant.reset(seed=8)
     assert not all(np.array_equal(a.F_con_a, b.F_con_a) for a, b in zip(o1.tactile, o3.tactile, strict=True))
+
+
+def test_joint_readings_own_their_arrays():
+    """Each read() gives joint arrays of its own: not MuJoCo's state, not the previous reading's."""
+    plant = SimPlant(load_task(PROBLEMS / "cylinder_spin.yaml"))
+    a = plant.reset().joints
+    plant.step(0.002)
+    b = plant.read().joints
+    d = plant.data
+    for x in (a.q, a.dq, b.q, b.dq):
+        assert x.flags.writeable and x.flags.owndata
+        assert not (np.shares_memory(x, d.qpos) or np.shares_memory(x, d.qvel))
+    assert not np.shares_memory(a.q, b.q) and not np.shares_memory(a.dq, b.dq)
+    np.testing.assert_array_equal(b.q, d.qpos[plant.index.hand_qpos_adr])
+    np.testing.assert_array_equal(b.dq, d.qvel[plant.index.hand_dof_adr])
