@@ -49,9 +49,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 __all__ = [
     "DEFAULT_FLAGS",
+    "bind_buffer",
     "cache_dir",
     "compile_function",
     "compile_or_reason",
@@ -226,3 +228,28 @@ def load_compiled(
         return ca.external(sym, str(path)), note
     except RuntimeError as e:
         return None, f"loading {sym} from {path.name} failed: {e}"
+
+
+def bind_buffer(fn: ca.Function, inputs: Sequence[np.ndarray], outputs: Sequence[np.ndarray]):
+    """Bind the inputs and outputs of ``fn`` to numpy arrays once, for evaluation in place (no copies per
+    call); returns (evaluate, keepalive).
+
+    ``evaluate()`` reads the current contents of ``inputs`` and writes ``outputs``. Each array must be
+    C-contiguous float64 with the size of its argument, and must stay alive and in place (no resizing)
+    while ``evaluate`` is used; ``keepalive`` (the buffer, its memoryviews and the arrays) must be kept
+    as long as ``evaluate``.
+    """
+    if len(inputs) != fn.n_in() or len(outputs) != fn.n_out():
+        raise ValueError(f"{fn.name()} takes {fn.n_in()} inputs and {fn.n_out()} outputs")
+    arrays = [*inputs, *outputs]
+    sizes = [fn.nnz_in(i) for i in range(fn.n_in())] + [fn.nnz_out(i) for i in range(fn.n_out())]
+    for a, size in zip(arrays, sizes, strict=True):
+        if a.dtype != np.float64 or not a.flags.c_contiguous or a.size != size:
+            raise ValueError(f"{fn.name()}: every bound array must be C-contiguous float64 of its size")
+    buf, evaluate = fn.buffer()
+    views = [memoryview(a.reshape(-1)) for a in arrays]
+    for i, v in enumerate(views[: len(inputs)]):
+        buf.set_arg(i, v)
+    for i, v in enumerate(views[len(inputs) :]):
+        buf.set_res(i, v)
+    return evaluate, (buf, views, arrays)

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from qproll._codegen_cache import compile_or_reason
+from qproll._codegen_cache import bind_buffer, compile_or_reason
 
 __all__ = [
     "CompiledFlexure",
@@ -297,24 +297,12 @@ class CompiledFlexure:
 
     def bind(self, qpos: np.ndarray, qfrc_applied: np.ndarray) -> None:
         """Point the compiled function at MuJoCo's ``qpos`` and ``qfrc_applied`` (kept alive by the caller)."""
-        buf, ev = self._fun.buffer()
-        n = self.n
-        self._views = []  # the memoryviews must outlive the buffer's use of them
-        for i in range(n):
-            vq = memoryview(qpos[self._qadr[i] : self._qadr[i] + 6])
-            vt = memoryview(qfrc_applied[self._dadr[i] : self._dadr[i] + 6])
-            buf.set_arg(i, vq)
-            buf.set_res(i, vt)
-            self._views += [vq, vt]
-        vk = memoryview(self._K_flat)
-        buf.set_arg(n, vk)
-        self._views.append(vk)
-        for k, out in enumerate((self.F_f0, self.T_f0f, self.X_f0f)):
-            v = memoryview(out.reshape(-1))
-            buf.set_res(n + k, v)
-            self._views.append(v)
+        q = [qpos[a : a + 6] for a in self._qadr]
+        tau = [qfrc_applied[a : a + 6] for a in self._dadr]
+        self._ev, self._keepalive = bind_buffer(
+            self._fun, (*q, self._K_flat), (*tau, self.F_f0, self.T_f0f, self.X_f0f)
+        )
         qfrc_applied[:] = 0.0
-        self._buf, self._ev = buf, ev
 
     def __call__(self) -> None:
         self._ev()

@@ -24,7 +24,7 @@ import functools
 
 import numpy as np
 
-from qproll._codegen_cache import compile_or_reason
+from qproll._codegen_cache import bind_buffer, load_compiled
 
 __all__ = ["ServoCommand"]
 
@@ -54,14 +54,8 @@ def _casadi_function(nj: int):
 
 @functools.cache
 def _compiled_library(nj: int):
-    """The compiled servo of nj joints as a casadi external, or None (with the reason) without a compiler."""
-    import casadi as ca
-
-    fun = _casadi_function(nj)
-    so, note = compile_or_reason(fun, flags=_CFLAGS)
-    if so is None:
-        return None, note
-    return ca.external(fun.name(), str(so)), note
+    """(the compiled servo of nj joints as a casadi external, note), or (None, why not)."""
+    return load_compiled(_casadi_function(nj), flags=_CFLAGS)
 
 
 class ServoCommand:
@@ -102,15 +96,9 @@ class ServoCommand:
         self._ev = self._numpy if fun is None else self._bind(fun)
 
     def _bind(self, fun):
-        buf, ev = fun.buffer()
-        args = (self.cmd, self._lo, self._hi, self._ratio)
-        res = (self.des, self._ctrl, self._status)
-        self._views = [memoryview(a.reshape(-1)) for a in (*args, *res)]  # must outlive the buffer's use
-        for i in range(len(args)):
-            buf.set_arg(i, self._views[i])
-        for i in range(len(res)):
-            buf.set_res(i, self._views[len(args) + i])
-        self._buf = buf
+        ev, self._keepalive = bind_buffer(
+            fun, (self.cmd, self._lo, self._hi, self._ratio), (self.des, self._ctrl, self._status)
+        )
         return ev
 
     def _numpy(self) -> None:

@@ -21,7 +21,7 @@ import functools
 
 import numpy as np
 
-from qproll._codegen_cache import compile_or_reason
+from qproll._codegen_cache import bind_buffer, load_compiled
 
 __all__ = ["TactileForm", "compiled_available"]
 
@@ -70,14 +70,8 @@ def _casadi_function():
 
 @functools.cache
 def _external():
-    """(casadi external, note), or (None, reason) where nothing can be compiled."""
-    import casadi as ca
-
-    fun = _casadi_function()
-    so, note = compile_or_reason(fun, flags=_CFLAGS)
-    if so is None:
-        return None, note
-    return ca.external(_NAME, str(so)), note
+    """(casadi external, note), or (None, why not) where nothing can be compiled."""
+    return load_compiled(_casadi_function(), flags=_CFLAGS)
 
 
 def compiled_available() -> bool:
@@ -102,15 +96,11 @@ class TactileForm:
         self._M = np.ascontiguousarray(np.asarray(M, dtype=float).T).reshape(36)  # column-major
         self._s_X = np.array(sigma_X, dtype=float).reshape(6)
         self._T, self._F, self._nu_hat = np.zeros((4, 4)), np.zeros(6), np.zeros(3)
-        args = (self._X, self._b, self._w, self._nu, self._s_nu, self._T0, self._M, self._s_X)
-        res = (self._T, self._F, self._nu_hat)
-        buf, self._ev = fun.buffer()
-        self._views = [memoryview(a.reshape(-1)) for a in (*args, *res)]  # must outlive the buffer's use
-        for i in range(len(args)):
-            buf.set_arg(i, self._views[i])
-        for i in range(len(res)):
-            buf.set_res(i, self._views[len(args) + i])
-        self._buf = buf
+        self._ev, self._keepalive = bind_buffer(
+            fun,
+            (self._X, self._b, self._w, self._nu, self._s_nu, self._T0, self._M, self._s_X),
+            (self._T, self._F, self._nu_hat),
+        )
 
     def __call__(
         self, X: np.ndarray, b: np.ndarray, w: np.ndarray, nu: np.ndarray, sigma_nu: float

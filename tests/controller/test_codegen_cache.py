@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import casadi as ca
+import numpy as np
 import pytest
 
 from qproll import _codegen_cache as cc
@@ -76,3 +77,21 @@ def test_no_compiler_says_so_and_writes_nothing(monkeypatch, tmp_path):
     path, note = cc.compile_or_reason(_fn())
     assert path is None and note.startswith("no C compiler") and "no-such-cc" in note
     assert not (tmp_path / "codegen").exists()
+
+
+def test_a_bound_buffer_evaluates_in_place_and_checks_its_arrays(monkeypatch, tmp_path):
+    monkeypatch.setenv("QPROLL_CACHE", str(tmp_path))
+    fn, note = cc.load_compiled(_fn("bind_probe", 3.0))
+    assert fn is not None, note
+    x, y = np.zeros(2), np.zeros(2)
+    evaluate, _keepalive = cc.bind_buffer(fn, [x], [y])  # held to the end of the test
+    for v in ([0.1, -0.7], [2.0, 0.3]):
+        x[:] = v  # the bound input is read at each call, the output written in place
+        evaluate()
+        assert np.array_equal(y, 3.0 * np.sin(np.array(v)))
+    with pytest.raises(ValueError):
+        cc.bind_buffer(fn, [np.zeros(3)], [y])  # wrong size
+    with pytest.raises(ValueError):
+        cc.bind_buffer(fn, [np.zeros(4)[::2]], [y])  # not contiguous: a copy would be bound
+    with pytest.raises(ValueError):
+        cc.bind_buffer(fn, [x], [])  # an output missing
