@@ -286,7 +286,6 @@ def stiffness_is_stable(
     0.5 rad or 10 mm). MuJoCo reports an instability on stderr and in MUJOCO_LOG.TXT in the working
     directory."""
     t = task.model_copy(deep=True)
-    t._base_dir = task._base_dir
     for f in t.hand.fingers:
         f.flexure.stiffness = StiffnessConfig(
             rotational_nm_per_rad=[rotational_nm_per_rad] * 3,
@@ -352,7 +351,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.baseline:
             # the earlier plant (law from Python after each step, Newton), windows interleaved with this one
             old = task.model_copy(deep=True)
-            old._base_dir = task._base_dir
             old.plant.sim.solver = "Newton"
             for sensors in (False, True):
                 new_r, old_r = bench_ab(

@@ -93,16 +93,6 @@ def _poses(xpos: np.ndarray, xmat: np.ndarray) -> np.ndarray:
     return T
 
 
-def _reader(a: np.ndarray, adr: np.ndarray):
-    """(a zero-argument callable returning ``a[adr]``, whether it returns a new array each call): a fixed
-    view when ``adr`` is a contiguous run, an indexed copy otherwise."""
-    adr = np.array(adr, dtype=np.intp)  # MuJoCo's int32 addresses would be converted on every index
-    if adr.size and np.array_equal(adr, np.arange(adr[0], adr[0] + adr.size)):
-        view = a[adr[0] : adr[0] + adr.size]
-        return (lambda: view), False
-    return (lambda: a[adr]), True
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a × b over the last axis (numpy's cross costs ~15 µs per call on small arrays)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
@@ -179,11 +169,10 @@ class SimPlant:
         # the applied targets (q_des; dq_des)
         self._des = np.zeros((2, nj))
         self._q_des, self._dq_des = self._des[0], self._des[1]
-        # The hand's joint coordinates and rates: slices of qpos / qvel (views made once) when contiguous, as
-        # in the composed models; an index otherwise (a fancy index costs a few µs per read).
-        self._q_view, q_fresh = _reader(self.data.qpos, idx.hand_qpos_adr)
-        self._dq_view, dq_fresh = _reader(self.data.qvel, idx.hand_dof_adr)
-        self._joints_fresh = q_fresh and dq_fresh  # the encoders may keep the arrays without copying
+        # Addresses of the hand's joints in qpos / qvel as intp: MuJoCo's int32 addresses would be converted
+        # on every read. (The flexure joints sit between the fingers' joints, so these are not one slice.)
+        self._hand_qadr = np.array(idx.hand_qpos_adr, dtype=np.intp)
+        self._hand_dadr = np.array(idx.hand_dof_adr, dtype=np.intp)
         # Preallocated per-finger buffers for the true tactile state.
         self._T_af = np.tile(np.eye(4), (n, 1, 1))
         self._T_af0 = np.ascontiguousarray(idx.T_af0)
@@ -258,7 +247,9 @@ class SimPlant:
         """Encoders now, the newest delivered tactile and vision frames (each with its capture time)."""
         if self.sensors is None:
             raise RuntimeError("SimPlant.read() before reset()")
-        return self.sensors.observe(self.data.time, self._q_view(), self._dq_view(), self._joints_fresh)
+        d = self.data
+        # the indexed reads are new arrays: the encoders keep them without copying
+        return self.sensors.observe(d.time, d.qpos[self._hand_qadr], d.qvel[self._hand_dadr], owned=True)
 
     def write(self, command: Command) -> Command:
         """Clamp the targets to the joint limits (shrunk by ``position_margin_rad``) and rates to

@@ -248,7 +248,7 @@ class TactileSensor:
         self._bias = np.zeros(6)
         self._t_last = math.nan
         n = self._ring.capacity
-        # Captured: the true state and the frame's noise (deflection offset b + n, location angles).
+        # Captured: the true state (the pose only where the measurement needs it) and whether X is known.
         self._T_true = np.zeros((n, 4, 4))
         self._nu_true = np.zeros((n, 3))
         self._X_true = np.zeros((n, 6))
