@@ -6,7 +6,7 @@
 * ``hardware.config``: ``HardwareConfig``, the task's ``plant.hardware`` section.
 * ``hardware.supervisor``: ``Supervisor`` (clamps, rate limits, watchdog, stale policy, e-stop) and
   ``shutdown_trajectory``; pure logic with an injected clock.
-* ``hardware.driver``: ``HandDriver``, the ``qproll.plant.Plant`` of the real hand.
+* ``hardware.driver``: ``HandDriver``, the ``qproll.control.plant.Plant`` of the real hand.
 * ``hardware.emulator``: the hand emulator (``python -m hardware.emulator``), fault injection.
 * ``hardware.fakeplant``: a small stand-in ``Plant`` for tests; ``hardware.process``: run the emulator as a
   child process; ``hardware.bench``: loop timing against the emulator; ``hardware.testing``: test helpers.

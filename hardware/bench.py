@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qproll.plant import Command, Observation, Plant
+from qproll.control.plant import Command, Observation, Plant
 
 
 @dataclass

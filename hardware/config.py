@@ -1,6 +1,6 @@
 """Configuration of the hardware plant: addresses, limits, watchdog and stale-sensor policy.
 
-Self-contained (imports nothing from ``qproll.config``) so the task schema can embed it under
+Self-contained (imports nothing from ``qproll.task.schema``) so the task schema can embed it under
 ``plant.hardware``. Units are in the field names. Joint-vector fields are optional: when omitted they are
 taken from the hand's HAND_INFO at ``configure()`` (hard limits) or derived from it (soft limits = hard
 limits moved inwards by ``soft_margin_rad``).

@@ -1,4 +1,4 @@
-"""The real hand's driver: ``qproll.plant.Plant`` over the wire protocol, behind the safety supervisor.
+"""The real hand's driver: ``qproll.control.plant.Plant`` over the wire protocol, behind the safety supervisor.
 
 Lifecycle: ``configure()`` (open the link, HELLO → HAND_INFO, resolve limits) → ``activate()`` (ACTIVATE
 → ACK, wait for every sensor's first reading) → cyclic ``read()`` / ``write()`` / ``step()`` →
@@ -40,14 +40,14 @@ from hardware.config import HardwareConfig
 from hardware.states import HandState, SupervisorState, TerminationReason, WireMode
 from hardware.supervisor import Intervention, Limits, Supervisor, SupervisorOutput, shutdown_trajectory
 from hardware.transport import UdpEndpoint
-from qproll.errors import QprollError
-from qproll.plant import (
+from qproll.control.plant import (
     Command,
     JointReading,
     ObjectPoseReading,
     Observation,
     TactileReading,
 )
+from qproll.mechanics.errors import QprollError
 
 log = logging.getLogger("hardware.driver")
 
@@ -84,7 +84,7 @@ class CommandLogRow:
 
 
 class HandDriver:
-    """A hand behind the wire protocol, as a ``qproll.plant.Plant``.
+    """A hand behind the wire protocol, as a ``qproll.control.plant.Plant``.
 
     Args:
         config: a :class:`HardwareConfig` or the dict of the task's ``plant.hardware`` section.

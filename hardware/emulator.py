@@ -1,4 +1,4 @@
-"""Hand emulator: any ``qproll.plant.Plant`` served behind the wire protocol, in real time, with faults.
+"""Hand emulator: any ``qproll.control.plant.Plant`` served behind the wire protocol, in real time, with faults.
 
 Run as a separate process (``python -m hardware.emulator TASK.yaml`` or ``--fake-plant``). On its own
 wall-clock schedule it steps the plant by one period per tick (the plant's own position servos do the
@@ -44,7 +44,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from hardware import protocol as P
 from hardware.states import HandState, TerminationReason, WireMode
 from hardware.transport import Address, TransportConfigError, UdpEndpoint
-from qproll.plant import Command, CommandMode, Plant
+from qproll.control.plant import Command, CommandMode, Plant
 
 Prob = Annotated[float, Field(ge=0.0, le=1.0)]
 NonNeg = Annotated[float, Field(ge=0.0)]
@@ -94,7 +94,7 @@ class EmulatorConfig(BaseModel):
 def make_plant_from_task(path: str | Path) -> Plant:
     """The MuJoCo plant of a task file, ``sim.plant.SimPlant(task)`` (``sim`` is imported lazily, so the
     emulator also runs where only the fake plant is wanted)."""
-    from qproll.config import load_task
+    from qproll.task.loading import load_task
     from sim.plant import SimPlant
 
     return SimPlant(load_task(path))
@@ -600,7 +600,7 @@ def main(argv: Any = None) -> int:
         plant: Plant = FakePlant()
         cfg = EmulatorConfig(**common, **given)
     else:
-        from qproll.config import load_task
+        from qproll.task.loading import load_task
 
         task = load_task(a.task)
         plant = make_plant_from_task(a.task)

@@ -1,6 +1,6 @@
 """A small stand-in plant for the driver and emulator tests: first-order joint servos, synthetic sensors.
 
-It implements ``qproll.plant.Plant`` so the emulator can serve it exactly as it will serve the MuJoCo
+It implements ``qproll.control.plant.Plant`` so the emulator can serve it exactly as it will serve the MuJoCo
 plant. It is *not* a model of rolling: the numbers only need to be deterministic, to move when the joints
 move, and to come at realistic sensor rates.
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from qproll.plant import (
+from qproll.control.plant import (
     Command,
     CommandMode,
     JointReading,

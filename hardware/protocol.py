@@ -26,7 +26,7 @@ from typing import ClassVar
 import numpy as np
 
 from hardware.states import HandState, TerminationReason, WireMode
-from qproll.errors import QprollError
+from qproll.mechanics.errors import QprollError
 
 MAGIC = b"QH"
 PROTOCOL_VERSION = 1
@@ -277,7 +277,7 @@ class JointCommand:
 
 @dataclass
 class TactileFrame:
-    """H→C. One Visiflex frame of finger ``finger`` (see ``qproll.plant.TactileReading`` for frames):
+    """H→C. One Visiflex frame of finger ``finger`` (see ``qproll.control.plant.TactileReading`` for frames):
     ``T_af`` [m], ``nu_f`` unit direction in {f}, ``F_con_a`` (m, f) in {a} [N·m, N]."""
 
     TYPE: ClassVar[MsgType] = MsgType.TACTILE_FRAME

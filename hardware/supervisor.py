@@ -23,7 +23,7 @@ import numpy as np
 
 from hardware.config import HardwareConfig
 from hardware.states import SupervisorState, TerminationReason, WireMode
-from qproll.plant import Command, CommandMode
+from qproll.control.plant import Command, CommandMode
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from hardware.protocol import (
     encode,
     stream_of,
 )
-from qproll.errors import QprollError
+from qproll.mechanics.errors import QprollError
 
 Address = tuple[str, int]
 _SEQ_HALF = 1 << 31

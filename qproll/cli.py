@@ -24,15 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from qproll.config import (
-    ConfigError,
-    TaskConfig,
-    check_initial_grasp,
-    dump_task,
-    load_task,
-    solver_installed,
-)
-from qproll.errors import QprollError
+from qproll.mechanics.errors import QprollError
+from qproll.task.feasibility import check_initial_grasp, solver_installed
+from qproll.task.loading import dump_task, load_task
+from qproll.task.schema import ConfigError, TaskConfig
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -69,7 +64,7 @@ def _backend(module: str, attr: str, what: str) -> Any:
 def check_task(task: TaskConfig, kinematics: bool = True) -> None:
     """Checks beyond the schema, raising :class:`ConfigError` located in the task file: the solver is
     installed, the ``plant.hardware`` section is valid (``hardware.config.HardwareConfig``), and the hand
-    model loads and reaches the initial grasp (:func:`qproll.config.check_initial_grasp`)."""
+    model loads and reaches the initial grasp (:func:`qproll.task.schema.check_initial_grasp`)."""
     name = task.controller.solver.name
     if not solver_installed(name):
         raise task.error(("controller", "solver", "name"), f"QP solver {name!r} is not installed")
@@ -204,8 +199,8 @@ def execute_run(
     The folder gets ``task.yaml`` (the resolved task) before the loop starts, then ``log.npz``,
     ``summary.json`` and (unless ``plots`` is false) ``plots/*.png`` whatever way the run ended.
     """
-    from qproll.loop import run_loop
-    from qproll.runlog import RunLog, RunMeta, summarize, write_summary
+    from qproll.apps.loop import run_loop
+    from qproll.apps.runlog import RunLog, RunMeta, summarize, write_summary
 
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "task.yaml").write_text(dump_task(task, absolute_paths=True))
@@ -217,7 +212,7 @@ def execute_run(
     summary = summarize(arrays, RunMeta.for_run(task, result), task.success)
     write_summary(out_dir / "summary.json", summary)
     if plots:
-        from qproll.plots import plot_run
+        from qproll.apps.plots import plot_run
 
         plot_run(out_dir)
     return summary, result.error
@@ -233,19 +228,19 @@ def _make_plant(task: TaskConfig) -> Any:
 
 
 def _make_controller(task: TaskConfig, joint_names: Sequence[str]) -> Any:
-    """``qproll.controller.make_controller`` with the hand kinematics in the plant's joint order."""
-    from qproll.kinematics import HandKinematics
+    """``qproll.control.controller.make_controller`` with the hand kinematics in the plant's joint order."""
+    from qproll.control.kinematics import HandKinematics
 
     make_controller = _backend(
-        "qproll.controller", "make_controller", f"the {task.controller.kind!r} controller"
+        "qproll.control.controller", "make_controller", f"the {task.controller.kind!r} controller"
     )
     return make_controller(task, HandKinematics.from_task(task, joint_names=list(joint_names)))
 
 
 def make_reference(task: TaskConfig, T_wo0: np.ndarray) -> Callable[[float], tuple[np.ndarray, np.ndarray]]:
-    """The desired object motion (``qproll.trajectory.DesiredMotion``) from the start pose ``T_wo0``."""
-    from qproll.grasp import EnvironmentJoint
-    from qproll.trajectory import DesiredMotion
+    """The desired object motion (``qproll.control.trajectory.DesiredMotion``) from the start pose ``T_wo0``."""
+    from qproll.control.trajectory import DesiredMotion
+    from qproll.mechanics.grasp import EnvironmentJoint
 
     env = task.object.environment
     joint_axis = None
@@ -342,7 +337,7 @@ def _print_summary(s: dict[str, Any], out_dir: Path, quiet: bool) -> None:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from qproll.plots import plot_run
+    from qproll.apps.plots import plot_run
 
     run_dir = Path(args.run_dir)
     if not (run_dir / "log.npz").is_file():
@@ -404,9 +399,9 @@ def cmd_check_model(args: argparse.Namespace) -> int:
 def cmd_bench_tick(args: argparse.Namespace) -> int:
     task = load_task(args.task)
     check_task(task, kinematics=False)
-    bench_tick = _backend("qproll.bench_tick", "bench_tick", "qproll bench tick")
+    bench_tick = _backend("qproll.apps.bench_tick", "bench_tick", "qproll bench tick")
     result = _as_dict(bench_tick(task, solvers=args.solver or None, ticks=args.ticks))
-    format_table = _backend("qproll.bench_tick", "format_table", "qproll bench tick")
+    format_table = _backend("qproll.apps.bench_tick", "format_table", "qproll bench tick")
     print(format_table(result))
     if not args.json:
         print(json.dumps(result, indent=2, default=_jsonable))
@@ -440,13 +435,13 @@ def _forward(module: str, what: str, args: argparse.Namespace) -> int:
 
 
 def cmd_bench_solvers(args: argparse.Namespace) -> int:
-    """Forwards to ``qproll.bench_solvers.cli.main`` (the options after ``solvers`` are its own)."""
-    return _forward("qproll.bench_solvers.cli", "qproll bench solvers", args)
+    """Forwards to ``qproll.apps.bench_solvers.cli.main`` (the options after ``solvers`` are its own)."""
+    return _forward("qproll.apps.bench_solvers.cli", "qproll bench solvers", args)
 
 
 def cmd_bench_record_sets(args: argparse.Namespace) -> int:
-    """Forwards to ``qproll.bench_solvers.record.main``: regenerate the shipped QP sets."""
-    return _forward("qproll.bench_solvers.record", "qproll bench record-sets", args)
+    """Forwards to ``qproll.apps.bench_solvers.record.main``: regenerate the shipped QP sets."""
+    return _forward("qproll.apps.bench_solvers.record", "qproll bench record-sets", args)
 
 
 def cmd_bench_hardware(args: argparse.Namespace) -> int:
@@ -455,8 +450,8 @@ def cmd_bench_hardware(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    """Forwards to ``qproll.compare.main`` (every option after ``compare`` is its own)."""
-    return _forward("qproll.compare", "qproll compare", args)
+    """Forwards to ``qproll.apps.compare.main`` (every option after ``compare`` is its own)."""
+    return _forward("qproll.apps.compare", "qproll compare", args)
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
@@ -532,7 +527,7 @@ def build_parser() -> argparse.ArgumentParser:
         "solvers",
         help="benchmark QP solvers on recorded QP sets",
         description="Benchmark QP solvers: [SET ...] [--solvers A,B] [--modes cold,warm,fixed] [--out DIR] "
-        "and the other options of qproll.bench_solvers (passed through).",
+        "and the other options of qproll.apps.bench_solvers (passed through).",
         add_help=False,
     )
     bq.add_argument(
@@ -550,7 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser(
         "compare",
         help="compare controllers on stress scenarios (simulation)",
-        description="qproll.compare: TASK.yaml [--controllers a,b] [--seeds N] [--scenarios x,y] ... "
+        description="qproll.apps.compare: TASK.yaml [--controllers a,b] [--seeds N] [--scenarios x,y] ... "
         "(the options are its own; qproll compare --help lists them).",
         add_help=False,
     )

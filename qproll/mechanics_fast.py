@@ -1,8 +1,8 @@
 """The per-tick rate equations, fast: one compiled function writes every coefficient into reused buffers.
 
-:class:`RateSystemBuilder` returns what :func:`qproll.mechanics.finger_terms` and
-:func:`qproll.mechanics.assemble` return — the same :class:`~qproll.mechanics.FingerTerms` and
-:class:`~qproll.mechanics.RateSystem` fields, to ~1e-15 relative — but backed by buffers made once per
+:class:`RateSystemBuilder` returns what :func:`qproll.mechanics.rates.finger_terms` and
+:func:`qproll.mechanics.rates.assemble` return — the same :class:`~qproll.mechanics.rates.FingerTerms` and
+:class:`~qproll.mechanics.rates.RateSystem` fields, to ~1e-15 relative — but backed by buffers made once per
 task and overwritten by each :meth:`RateSystemBuilder.build`. The math is that of docs/mechanics.md
 §2.1 (rolling map), §3.1 (flexure: X = log(T_f0w T_wf)^∨, K_w = Ad_{T_f0w}ᵀ K J_l⁻¹(X) Ad_{T_f0w}),
 §3.5 (W_g) and §3.6/§5 (Ω_f&o, Ω_a, D), written once as a casadi SX graph, with every branch of the
@@ -13,7 +13,7 @@ numpy path kept (series below θ = 1, the log's large-angle axis, the tangent ba
   input and output arrays;
 * **interpreted** (the fallback when no C compiler works): the same graph run by casadi's virtual machine
   through the same buffers, about 4× slower than compiled and still ~10× faster than numpy;
-* **numpy** (the reference, on request): the functions of :mod:`qproll.mechanics` themselves.
+* **numpy** (the reference, on request): the functions of :mod:`qproll.mechanics.rates` themselves.
 
 :attr:`RateSystemBuilder.backend` and :attr:`RateSystemBuilder.note` say which one runs and why (for the
 controller's log).
@@ -47,14 +47,14 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from qproll import mechanics
 from qproll._codegen_cache import load_compiled
-from qproll.contact import CONFORMING_RTOL
-from qproll.errors import ContactError, InvalidInputError
-from qproll.grasp import EnvironmentJoint, FingerState, GraspState
-from qproll.lie import _F_COEF, _JINV_COEF, _SERIES_BELOW
-from qproll.mechanics import FingerTerms, RateSystem
-from qproll.surfaces import Cylinder, Ellipsoid, Fingertip, Plane, Sphere, Surface
+from qproll.mechanics import rates
+from qproll.mechanics.contact import CONFORMING_RTOL
+from qproll.mechanics.errors import ContactError, InvalidInputError
+from qproll.mechanics.grasp import EnvironmentJoint, FingerState, GraspState
+from qproll.mechanics.lie import _F_COEF, _JINV_COEF, _SERIES_BELOW
+from qproll.mechanics.rates import FingerTerms, RateSystem
+from qproll.mechanics.surfaces import Cylinder, Ellipsoid, Fingertip, Plane, Sphere, Surface
 
 __all__ = ["BACKENDS", "FLAGS", "RateSystemBuilder", "bench", "joint_dofs", "rate_function"]
 
@@ -92,7 +92,7 @@ def joint_dofs(kind: str) -> int:
     return _JOINT_DOFS[kind]
 
 
-# --- the symbolic model (SX), mirroring qproll.lie / contact / mechanics branch for branch ----------------
+# --- the symbolic model (SX), mirroring qproll.mechanics.lie / contact / mechanics branch for branch ----------------
 
 
 def _skew(x: ca.SX) -> ca.SX:
@@ -111,7 +111,7 @@ def _horner(coef: tuple[float, ...], t2: ca.SX) -> ca.SX:
 
 
 def _f(n: int, th: ca.SX) -> ca.SX:
-    """f_n(θ) of qproll.lie: its series below θ = 1, its closed form above."""
+    """f_n(θ) of qproll.mechanics.lie: its series below θ = 1, its closed form above."""
     small = th < _SERIES_BELOW
     t = ca.if_else(small, 1.0, th)  # keeps the unused closed form finite at θ = 0
     s, c = ca.sin(t), ca.cos(t)
@@ -133,7 +133,7 @@ def _jinv_coef(th: ca.SX) -> ca.SX:
 
 
 def _log_so3(R: ca.SX) -> ca.SX:
-    """qproll.lie.log_so3: the axis from the skew part for cos θ > 0, else from the symmetric part."""
+    """qproll.mechanics.lie.log_so3: the axis from the skew part for cos θ > 0, else from the symmetric part."""
     sv = 0.5 * ca.vertcat(R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1])
     s = ca.sqrt(ca.dot(sv, sv))
     c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
@@ -154,7 +154,7 @@ def _log_so3(R: ca.SX) -> ca.SX:
 
 
 def _q_block(w: ca.SX, v: ca.SX) -> ca.SX:
-    """Lower-left block Q(ω, v) of J_l(X) on SE(3) (qproll.lie._q_block)."""
+    """Lower-left block Q(ω, v) of J_l(X) on SE(3) (qproll.mechanics.lie._q_block)."""
     th = ca.sqrt(ca.dot(w, w))
     W, Vs = _skew(w), _skew(v)
     WV, VW = W @ Vs, Vs @ W
@@ -209,7 +209,7 @@ def _surface_input(surface: Surface) -> np.ndarray:
 
 
 def _shape_operator(code: ca.SX, S_in: ca.SX, q: ca.SX, par: ca.SX) -> ca.SX:
-    """S in {o} at the surface point q: the input S_in (code 0) or as qproll.surfaces computes it for a
+    """S in {o} at the surface point q: the input S_in (code 0) or as qproll.mechanics.surfaces computes it for a
     Plane (1), Sphere (2, par = radius), Cylinder (3, par = radius) or Ellipsoid (4, par = 1/a²)."""
     I3 = ca.SX.eye(3)
     n = q / ca.sqrt(ca.dot(q, q))
@@ -234,7 +234,7 @@ def _shape_operator(code: ca.SX, S_in: ca.SX, q: ca.SX, par: ca.SX) -> ca.SX:
 
 @functools.cache
 def _finger_function(exact: bool) -> ca.Function:
-    """Terms and Ω blocks of one finger (mechanics.finger_terms and the finger's part of assemble)."""
+    """Terms and Ω blocks of one finger (rates.finger_terms and the finger's part of assemble)."""
     Twa, Taf0, Twf, Two = (ca.SX.sym(s, 16) for s in ("T_wa", "T_af0", "T_wf", "T_wo"))
     Ksp = ca.SX.sym("K_spr", 36)
     r = ca.SX.sym("radius")
@@ -403,20 +403,20 @@ def _compiled_rate_function(n: int, k: int, exact: bool) -> tuple[ca.Function | 
 class RateSystemBuilder:
     """Builds (terms, system) of the rate equations each tick into reused buffers (module docstring).
 
-    Made once per task. :meth:`build` takes a :class:`~qproll.grasp.GraspState`; :meth:`build_arrays`
+    Made once per task. :meth:`build` takes a :class:`~qproll.mechanics.grasp.GraspState`; :meth:`build_arrays`
     takes only what changes per tick (stacked arrays) after :meth:`set_constants`, and skips building the
     state. One builder owns one set of buffers: use it from one thread. The object's shape operator is
     evaluated inside the compiled function for an exact
-    :class:`~qproll.surfaces.Plane`, :class:`~qproll.surfaces.Sphere`, :class:`~qproll.surfaces.Cylinder`
-    or :class:`~qproll.surfaces.Ellipsoid`, and by the surface (numpy) for any other.
+    :class:`~qproll.mechanics.surfaces.Plane`, :class:`~qproll.mechanics.surfaces.Sphere`, :class:`~qproll.mechanics.surfaces.Cylinder`
+    or :class:`~qproll.mechanics.surfaces.Ellipsoid`, and by the surface (numpy) for any other.
 
     Args:
         n_fingers: number of fingers in contact.
         env_kind: the environment joint kind ("free", "hinge", "screw", "prismatic", "fixed").
-        exact: keep J_l⁻¹(X) in K_w (as :func:`~qproll.mechanics.finger_terms`).
+        exact: keep J_l⁻¹(X) in K_w (as :func:`~qproll.mechanics.rates.finger_terms`).
         backend: "auto" (compiled if a C compiler works, else interpreted), "compiled" (raise if it cannot
             be built), "interpreted" (the same casadi graph evaluated by casadi's virtual machine, no C
-            compiler needed; ~30 µs for 3 fingers) or "numpy" (:mod:`qproll.mechanics` itself).
+            compiler needed; ~30 µs for 3 fingers) or "numpy" (:mod:`qproll.mechanics.rates` itself).
 
     Attributes:
         backend: the backend in use, "compiled", "interpreted" or "numpy".
@@ -586,8 +586,8 @@ class RateSystemBuilder:
         """
         self._check(state.n_fingers, state.env)
         if self._ev is None:
-            terms = mechanics.finger_terms(state, self.exact)
-            return terms, mechanics.assemble(state, self.exact, terms)
+            terms = rates.finger_terms(state, self.exact)
+            return terms, rates.assemble(state, self.exact, terms)
         for i, fs in enumerate(state.fingers):
             self._T_wa[i] = fs.T_wa
             self._T_af0[i] = fs.T_af0
@@ -665,10 +665,10 @@ def bench(n_fingers: int = 3, ticks: int = 3000, env_kind: str = "hinge", seed: 
     of the builder's :meth:`~RateSystemBuilder.build` and :meth:`~RateSystemBuilder.build_arrays`
     (compiled, and interpreted), interleaved tick by tick in one process on a random equilibrium grasp
     of a cylinder; prints and returns them (plus the builder's construction time [s])."""
-    from qproll.equilibrium import anchors_for_grip
-    from qproll.grasp import EnvironmentJoint
-    from qproll.lie import exp_so3, make_pose
-    from qproll.surfaces import Cylinder, Fingertip
+    from qproll.mechanics.equilibrium import anchors_for_grip
+    from qproll.mechanics.grasp import EnvironmentJoint
+    from qproll.mechanics.lie import exp_so3, make_pose
+    from qproll.mechanics.surfaces import Cylinder, Fingertip
 
     rng = np.random.default_rng(seed)
     n = n_fingers
@@ -698,8 +698,8 @@ def bench(n_fingers: int = 3, ticks: int = 3000, env_kind: str = "hinge", seed: 
     T_wo = state.T_wo.copy()
 
     def old():
-        terms = mechanics.finger_terms(state)
-        mechanics.assemble(state, terms=terms)
+        terms = rates.finger_terms(state)
+        rates.assemble(state, terms=terms)
 
     paths = {
         "old": old,

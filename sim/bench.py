@@ -16,8 +16,8 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from qproll.config import StiffnessConfig, TaskConfig
-from qproll.plant import Command
+from qproll.control.plant import Command
+from qproll.task.schema import StiffnessConfig, TaskConfig
 from sim.flexure import make_flexure_backend
 from sim.grasp_init import solve_grasp_ik
 from sim.plant import SimPlant
@@ -333,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m sim.bench problems/*.yaml``: real-time factors with and without sensors, per task."""
     import argparse
 
-    from qproll.config import load_task
+    from qproll.task.loading import load_task
 
     ap = argparse.ArgumentParser(prog="python -m sim.bench", description=main.__doc__)
     ap.add_argument("tasks", nargs="+")

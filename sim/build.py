@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from qproll.config import TaskConfig
+from qproll.task.schema import TaskConfig
 
 __all__ = ["SceneIndex", "build_model", "build_spec", "object_inertia"]
 

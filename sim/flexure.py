@@ -92,8 +92,8 @@ def flexure_coordinates(T_f0f: np.ndarray) -> np.ndarray:
 
 def flexure_terms(q: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(τ, F^f0) of one flexure at coordinates q: the generalised force [N, N·m] on the 6 joints and the
-    wrench (m, f) the flexure applies to the tip, in {f0} [N·m, N]. Uses :mod:`qproll.lie`."""
-    from qproll.lie import log_se3
+    wrench (m, f) the flexure applies to the tip, in {f0} [N·m, N]. Uses :mod:`qproll.mechanics.lie`."""
+    from qproll.mechanics.lie import log_se3
 
     T = flexure_pose(q)
     F = -K @ log_se3(T)

@@ -120,7 +120,7 @@ def plugin_state(
     value while a finger has no contact; after a reset it is the dome apex (0, 0, 1)."""
     inst = int(model.body_plugin[tip_body[0]])
     if inst < 0 or np.any(model.body_plugin[tip_body] != inst):
-        raise ValueError("the fingertip bodies do not share one qproll.flexure instance")
+        raise ValueError("the fingertip bodies do not share one qproll.mechanics.flexure instance")
     adr, num = int(model.plugin_stateadr[inst]), int(model.plugin_statenum[inst])
     tips = np.flatnonzero(model.body_plugin == inst)  # state slots are in body-id order
     n = len(tip_body)

@@ -20,7 +20,7 @@ import math
 import mujoco
 import numpy as np
 
-from qproll.config import GraspContactConfig, TaskConfig
+from qproll.task.schema import GraspContactConfig, TaskConfig
 from sim.build import SceneIndex
 
 __all__ = ["contact_targets", "place_grasp", "solve_grasp_ik", "surface_point"]

@@ -1,4 +1,4 @@
-"""SimPlant: the MuJoCo plant behind :class:`qproll.plant.Plant`.
+"""SimPlant: the MuJoCo plant behind :class:`qproll.control.plant.Plant`.
 
 Per physics step: one ``mj_step`` with the flexure law and the slip integral inside it (the engine
 plugin of :mod:`sim.flexure_plugin`), so ``step`` hands MuJoCo all the physics steps up to the next
@@ -10,7 +10,7 @@ pass, i.e. from the state at the start of the step (one physics step, 1 ms, behi
 :meth:`SimPlant.truth` recomputes everything consistently from the current state on a scratch copy, so
 calling it never changes the simulation.
 
-Frames and signs are those of :mod:`qproll.plant`: the tactile wrench is the wrench the fingertip applies
+Frames and signs are those of :mod:`qproll.control.plant`: the tactile wrench is the wrench the fingertip applies
 to the object, (m, f) in {a}; ν is the unit direction from the dome centre to the contact, in {f}.
 """
 
@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from qproll.config import TaskConfig
-from qproll.plant import Command, CommandMode, Observation
+from qproll.control.plant import Command, CommandMode, Observation
+from qproll.task.schema import TaskConfig
 from sim.build import build_model
 from sim.flexure import make_flexure_backend
 from sim.flexure_plugin import load_flexure_plugin, plugin_state

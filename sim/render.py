@@ -16,7 +16,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from qproll.config import TaskConfig, load_task
+from qproll.task.loading import load_task
+from qproll.task.schema import TaskConfig
 from sim.plant import SimPlant
 
 __all__ = ["RenderUnavailable", "render_png", "view"]
@@ -66,7 +67,7 @@ def view(task: TaskConfig, seconds: float = 20.0) -> None:
     (or until the window is closed). Needs a display."""
     import mujoco.viewer
 
-    from qproll.plant import Command
+    from qproll.control.plant import Command
     from sim.bench import RollingScript
 
     plant = SimPlant(task, sensors=False)

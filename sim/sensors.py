@@ -19,9 +19,9 @@ Do not assign to a reading's fields either; ``copy.deepcopy`` (or ``dataclasses.
 modify. Joint readings are new objects with their own arrays on every read.
 
 The tactile wrench is computed from the (noisy) measured deflection through the flexure stiffness, with the
-same spring law the controller uses (:func:`qproll.flexure.spring_wrench`, docs/mechanics.md §3.1), so a
+same spring law the controller uses (:func:`qproll.mechanics.flexure.spring_wrench`, docs/mechanics.md §3.1), so a
 deflection error δX gives the wrench error F^a = −Ad_{T_f0a}ᵀ K δX. Frames, signs and field meanings are
-those of :mod:`qproll.plant`. docs/sensors.md describes the noise models and their parameters.
+those of :mod:`qproll.control.plant`. docs/sensors.md describes the noise models and their parameters.
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from qproll.config import EncoderConfig, TactileSensorConfig, TaskConfig, VisionSensorConfig
-from qproll.errors import require_pose, require_spd
-from qproll.lie import Ad, exp_se3, exp_so3, inv_pose, log_se3
-from qproll.plant import JointReading, ObjectPoseReading, Observation, TactileReading
+from qproll.control.plant import JointReading, ObjectPoseReading, Observation, TactileReading
+from qproll.mechanics.errors import require_pose, require_spd
+from qproll.mechanics.lie import Ad, exp_se3, exp_so3, inv_pose, log_se3
+from qproll.task.schema import EncoderConfig, TactileSensorConfig, TaskConfig, VisionSensorConfig
 
 __all__ = ["Encoders", "SensorSuite", "TactileSensor", "VisionSensor"]
 
@@ -191,7 +191,7 @@ class TactileSensor:
         \\hat ν &= \\exp([δ])\\, ν,\\quad δ = σ_ν (w_1 t_1 + w_2 t_2) \\text{ (tangent to the dome at ν)}
 
     so the wrench noise covariance is Ad_{T_f0a}ᵀ K Σ_X Kᵀ Ad_{T_f0a}. The wrench is the controller's spring
-    law (:mod:`qproll.flexure`, T_wa = I) applied to the measured deflection; since that law is linear in X,
+    law (:mod:`qproll.mechanics.flexure`, T_wa = I) applied to the measured deflection; since that law is linear in X,
     its matrix −Ad_{T_f0a}ᵀ K is formed once instead of re-taking log(exp(X̂)) per frame. A frame is a
     dropout (``valid = False``, measured fields NaN) with probability ``dropout_probability``. With
     ``cfg.noise = False`` the true pose and contact direction pass through unchanged and there are no
@@ -238,7 +238,7 @@ class TactileSensor:
         self._clock = _FrameClock(cfg.rate_hz, phase_s)
         self._ring = _DelayRing(cfg.rate_hz, cfg.latency_s)
         self._T_f0a = inv_pose(self.T_af0)
-        # F^a = M X: the spring law of qproll.flexure with T_wa = I, linear in the deflection X.
+        # F^a = M X: the spring law of qproll.mechanics.flexure with T_wa = I, linear in the deflection X.
         self._M = -Ad(self._T_f0a).T @ self.K_spr
         self._sigma_X = np.array([cfg.deflection_noise_rad] * 3 + [cfg.deflection_noise_m] * 3)
         self._compiled_form = (
@@ -332,7 +332,7 @@ class TactileSensor:
             if self._X_known[i]:
                 X = self._X_true[i]
             else:
-                # X = qproll.flexure.deflection(T_af0, T_true), with T_af0⁻¹ formed once (the same numbers)
+                # X = qproll.mechanics.flexure.deflection(T_af0, T_true), with T_af0⁻¹ formed once (the same numbers)
                 X = log_se3(self._T_f0a @ T_true)
             # location noise only where there is a contact to locate
             sigma_nu = cfg.location_noise_rad if self._in_contact[i] else 0.0
@@ -357,7 +357,7 @@ class TactileSensor:
         return self._last.latest(t, self.stale_after_s, self._reading)
 
     def _reading(self, i: int, t_cap: float, seq: int, stale: bool) -> TactileReading:
-        # Field order of qproll.plant.TactileReading (positional: half the cost of keywords).
+        # Field order of qproll.control.plant.TactileReading (positional: half the cost of keywords).
         return TactileReading(
             self.finger, t_cap, seq, self._in_contact[i], self._valid[i], *self._form(i), stale
         )
@@ -456,7 +456,7 @@ class VisionSensor:
         return self._last.latest(t, self.stale_after_s, self._reading)
 
     def _reading(self, i: int, t_cap: float, seq: int, stale: bool) -> ObjectPoseReading:
-        # Field order of qproll.plant.ObjectPoseReading.
+        # Field order of qproll.control.plant.ObjectPoseReading.
         return ObjectPoseReading(t_cap, seq, True, self._T_wo[i], stale)
 
 
@@ -479,7 +479,7 @@ class Encoders:
         q_hat = q if owned else _float_copy(q)
         if self.cfg.noise_rad > 0.0:
             q_hat += self.cfg.noise_rad * self._rng.standard_normal(q_hat.shape)
-        # Field order of qproll.plant.JointReading (positional: half the cost of keywords).
+        # Field order of qproll.control.plant.JointReading (positional: half the cost of keywords).
         return JointReading(float(t), self._seq, q_hat, dq if owned else _float_copy(dq))
 
 
@@ -569,7 +569,7 @@ class SensorSuite:
         A new Observation and tactile list every call; the tactile and vision readings in it are the
         sensors' shared read-only snapshots (see the module docstring).
         """
-        # Field order of qproll.plant.Observation.
+        # Field order of qproll.control.plant.Observation.
         return Observation(
             float(t),
             self.encoders.read(t, q, dq, owned),

@@ -11,7 +11,7 @@ location angles w₁₃, w₁₄), it forms (docs/sensors.md)
 
 In numpy these are some twenty small operations (~60 µs per frame and finger on a slow machine, 3 fingers
 at 60 Hz); compiled they are one evaluation on preallocated arrays. The exponential is
-:func:`qproll.qp.physics_sx.exp_se3` (series, exact to rounding for rotations below 2 rad); results agree
+:func:`qproll.control.qp.physics_sx.exp_se3` (series, exact to rounding for rotations below 2 rad); results agree
 with the numpy formation to rounding (tests/sim/test_sensors_speed.py).
 """
 
@@ -34,7 +34,7 @@ def _casadi_function():
     outputs T̂_af (16, row-major), F̂^a (6), ν̂ (3)."""
     import casadi as ca
 
-    from qproll.qp.physics_sx import exp_se3
+    from qproll.control.qp.physics_sx import exp_se3
 
     X, b, w, nu = ca.SX.sym("X", 6), ca.SX.sym("b", 6), ca.SX.sym("w", 14), ca.SX.sym("nu", 3)
     s_nu, T0, M, s_X = (

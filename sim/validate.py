@@ -10,8 +10,8 @@ physics step of a measurement window in the constant-rate phase. From the record
 
 (exact for a constant spatial twist V) gives the measured object twist V_o and anchor twists V_aᵢ, and the
 least-squares slope of the flexure wrenches Fᵢ(t_k) (world, (m, f) about the world origin) gives Ḟᵢ. The
-prediction is :func:`qproll.mechanics.forward_rates` at the grasp state of the window's middle sample t_m
-(built from the true poses with :func:`qproll.grasp.grasp_from_poses`) driven by the measured anchor twists.
+prediction is :func:`qproll.mechanics.rates.forward_rates` at the grasp state of the window's middle sample t_m
+(built from the true poses with :func:`qproll.mechanics.grasp.grasp_from_poses`) driven by the measured anchor twists.
 
 Errors are relative, in norms that weigh rotation and translation through the object's characteristic
 length L (its radius), with twists taken at the object centre c and wrench moments about c:
@@ -34,13 +34,13 @@ from typing import Any, TypedDict
 import mujoco
 import numpy as np
 
-from qproll.config import TaskConfig
-from qproll.grasp import EnvironmentJoint, GraspState, grasp_from_poses
-from qproll.lie import inv_pose, log_se3
-from qproll.mechanics import forward_rates
-from qproll.plant import Command
-from qproll.sensing import surface_from_task
-from qproll.surfaces import Fingertip
+from qproll.control.plant import Command
+from qproll.control.sensing import surface_from_task
+from qproll.mechanics.grasp import EnvironmentJoint, GraspState, grasp_from_poses
+from qproll.mechanics.lie import inv_pose, log_se3
+from qproll.mechanics.rates import forward_rates
+from qproll.mechanics.surfaces import Fingertip
+from qproll.task.schema import TaskConfig
 from sim.plant import SimPlant, SimTruth
 
 __all__ = ["AnchorMotion", "ModelCheckReport", "MotionReport", "check_model", "default_motions"]

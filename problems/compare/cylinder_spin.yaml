@@ -1,4 +1,4 @@
-# Stress scenarios of problems/cylinder_spin.yaml for `qproll compare` (qproll.compare).
+# Stress scenarios of problems/cylinder_spin.yaml for `qproll compare` (qproll.apps.compare).
 # Each scenario is a set of overrides of the task file (dotted key paths, [i] list indices, [*] every
 # element), applied before the task is validated. Sensor noise is on in every run (seeded by plant.seed).
 # The nominal motion is ±0.35 rad about the support axis over 7 s; in it each j0 joint turns ≈ 0.48 rad per

@@ -1,4 +1,4 @@
-# Stress scenarios of problems/screw.yaml for `qproll compare` (qproll.compare); see cylinder_spin.yaml
+# Stress scenarios of problems/screw.yaml for `qproll compare` (qproll.apps.compare); see cylinder_spin.yaml
 # for the override syntax. The nominal motion turns the knob −0.4 rad in 4 s (5 mm lead,
 # 0.32 mm of travel) with a wrench goal of −1 N along the axis (+z): the object presses into the thread.
 scenarios:

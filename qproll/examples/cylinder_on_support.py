@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from qproll.equilibrium import anchors_for_grip
-from qproll.grasp import EnvironmentJoint
-from qproll.mechanics import feedforward, forward_rates, sigma_min
-from qproll.surfaces import Cylinder, Fingertip
+from qproll.mechanics.equilibrium import anchors_for_grip
+from qproll.mechanics.grasp import EnvironmentJoint
+from qproll.mechanics.rates import feedforward, forward_rates, sigma_min
+from qproll.mechanics.surfaces import Cylinder, Fingertip
 
 RADIUS_M = 0.030
 GRIP_N = 2.0

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from qproll.bench_solvers.qpset import QPSet
-from qproll.bench_solvers.synthetic import synthetic_sequence
+from qproll.apps.bench_solvers.qpset import QPSet
+from qproll.apps.bench_solvers.synthetic import synthetic_sequence
 
 
 @pytest.fixture(scope="session")

@@ -14,10 +14,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qproll.bench_solvers.backends import available, make_backend
-from qproll.bench_solvers.reference import RefStatus, reference_solutions
-from qproll.bench_solvers.runner import run_benchmark
-from qproll.bench_solvers.settings import LEVELS
+from qproll.apps.bench_solvers.backends import available, make_backend
+from qproll.apps.bench_solvers.reference import RefStatus, reference_solutions
+from qproll.apps.bench_solvers.runner import run_benchmark
+from qproll.apps.bench_solvers.settings import LEVELS
 
 # qpsolvers warns at each dense→sparse conversion, failed solve and osqp call; none is a result
 pytestmark = pytest.mark.filterwarnings(

@@ -6,8 +6,8 @@ With ``--benchmark-disable`` (the project default) each runs once; ``pytest test
 
 from __future__ import annotations
 
-from qproll.bench_solvers.runner import run_benchmark
-from qproll.bench_solvers.settings import LEVELS
+from qproll.apps.bench_solvers.runner import run_benchmark
+from qproll.apps.bench_solvers.settings import LEVELS
 
 
 def test_daqp_warm_sequence(benchmark, seq3):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qproll.bench_solvers.profile import PHASES, profile_tick
-from qproll.bench_solvers.record import PROBLEMS
+from qproll.apps.bench_solvers.profile import PHASES, profile_tick
+from qproll.apps.bench_solvers.record import PROBLEMS
 
 pytestmark = pytest.mark.slow
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from qproll.bench_solvers.qpset import QPSetRecorder, load_set, save_set
+from qproll.apps.bench_solvers.qpset import QPSetRecorder, load_set, save_set
 
 _ARRAYS = ("P", "q", "A", "b", "C", "l", "u", "lb", "ub", "x_prev", "t_s")
 
@@ -75,7 +75,7 @@ def test_frozen_matrices_keep_vectors(seq3):
 
 
 def test_recorder_takes_controller_qpdata(tmp_path):
-    from qproll.qp.data import QPData
+    from qproll.control.qp.data import QPData
 
     qp = QPData(3, 1, 2)
     rec = QPSetRecorder(tmp_path / "r.npz", ["theta_dot[0]", "theta_dot[1]", "s[0]"], meta={"task": "t"})

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import yaml
 
-from qproll.bench_solvers.qpset import load_set
-from qproll.bench_solvers.record import PROBLEMS, SETS, _variant_yaml, pick_window
+from qproll.apps.bench_solvers.qpset import load_set
+from qproll.apps.bench_solvers.record import PROBLEMS, SETS, _variant_yaml, pick_window
 
 
 def test_window_has_the_most_interesting_ticks():

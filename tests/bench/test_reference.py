@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import qpsolvers
 
-from qproll.bench_solvers.reference import CERTIFY_EPS, RefStatus, infeasibility, solve_reference
+from qproll.apps.bench_solvers.reference import CERTIFY_EPS, RefStatus, infeasibility, solve_reference
 
 
 def test_references_certified_and_match_quadprog(seq3):

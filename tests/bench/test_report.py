@@ -8,9 +8,9 @@ import csv
 import numpy as np
 import pytest
 
-from qproll.bench_solvers import main
-from qproll.bench_solvers.runner import COLUMNS, TickResult
-from qproll.bench_solvers.stats import TIME_LIMIT_US, shifted_geometric_mean, summarise
+from qproll.apps.bench_solvers import main
+from qproll.apps.bench_solvers.runner import COLUMNS, TickResult
+from qproll.apps.bench_solvers.stats import TIME_LIMIT_US, shifted_geometric_mean, summarise
 
 DOCUMENTED = (
     "set tick solver api mode setting eps ref_status found status primal_residual dual_residual duality_gap "

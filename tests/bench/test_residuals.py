@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from qproll.bench_solvers.residuals import kkt_residuals, primal_residual
+from qproll.apps.bench_solvers.residuals import kkt_residuals, primal_residual
 
 
 def _qp(P, q, A=None, b=None, C=None, l=None, u=None, lb=None, ub=None):

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qproll.bench_solvers.cli import DEFAULT_SETS_DIR, default_sets
-from qproll.bench_solvers.qpset import load_set
-from qproll.bench_solvers.record import SETS
-from qproll.bench_solvers.runner import run_benchmark
-from qproll.bench_solvers.settings import LEVELS
+from qproll.apps.bench_solvers.cli import DEFAULT_SETS_DIR, default_sets
+from qproll.apps.bench_solvers.qpset import load_set
+from qproll.apps.bench_solvers.record import SETS
+from qproll.apps.bench_solvers.runner import run_benchmark
+from qproll.apps.bench_solvers.settings import LEVELS
 
 pytestmark = pytest.mark.filterwarnings("ignore:Converted matrix")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from qproll.cli import execute_run, make_reference
-from qproll.config import load_task
+from qproll.task.loading import load_task
 
 HERE = Path(__file__).parent
 REPO = HERE.parents[1]

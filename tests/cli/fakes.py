@@ -17,8 +17,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from qproll.cli import make_reference
-from qproll.errors import QprollError
-from qproll.plant import (
+from qproll.control.plant import (
     Command,
     CommandMode,
     JointReading,
@@ -26,6 +25,7 @@ from qproll.plant import (
     Observation,
     TactileReading,
 )
+from qproll.mechanics.errors import QprollError
 
 GRIP_N = 1.5  # mean normal force of every contact [N]
 FORCE_RIPPLE_N = 0.2  # amplitude of the normal-force ripple [N]
@@ -46,7 +46,7 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class FakePlant:
-    """Implements qproll.plant.Plant, plus ``truth()`` (ground truth with the fields of
+    """Implements qproll.control.plant.Plant, plus ``truth()`` (ground truth with the fields of
     sim.plant.SimTruth that the loop reads)."""
 
     def __init__(

@@ -1,5 +1,5 @@
-"""The subcommands whose back ends live elsewhere (sim.validate, sim.bench, qproll.bench_solvers,
-qproll.bench_tick, hardware.emulator): they are called with the task and report what the back end
+"""The subcommands whose back ends live elsewhere (sim.validate, sim.bench, qproll.apps.bench_solvers,
+qproll.apps.bench_tick, hardware.emulator): they are called with the task and report what the back end
 returns; a back end that is not installed is reported as such (exit 2); Ctrl-C on a real run."""
 
 from __future__ import annotations
@@ -61,9 +61,9 @@ def test_bench_solvers_forwards_its_options(tmp_path):
 def test_bench_tick_runs_or_says_it_is_missing(tmp_path, capsys):
     out = tmp_path / "tick.json"
     rc = main(["bench", "tick", str(TASK), "--ticks", "20", "--json", str(out)])
-    if importlib.util.find_spec("qproll.bench_tick") is None:
+    if importlib.util.find_spec("qproll.apps.bench_tick") is None:
         assert rc == 2
-        assert "qproll.bench_tick.bench_tick" in capsys.readouterr().err
+        assert "qproll.apps.bench_tick.bench_tick" in capsys.readouterr().err
     else:
         assert rc == 0 and json.loads(out.read_text())
         assert "controller:solver" in capsys.readouterr().out  # the table, printed as well

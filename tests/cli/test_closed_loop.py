@@ -1,5 +1,5 @@
 """Closed-loop runs of the shipped tasks with the real plant (sim.plant.SimPlant) and controller
-(qproll.controller), shortened for CI, through ``qproll run``: each must succeed by its own task's
+(qproll.control.controller), shortened for CI, through ``qproll run``: each must succeed by its own task's
 criteria (no criteria are loosened here), and the QP controller must keep the grasp on cylinder_spin and
 screw with the sensor noise on, for other noise seeds too."""
 
@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from qproll.apps.runlog import load_log
 from qproll.cli import main
-from qproll.config import load_task
-from qproll.runlog import load_log
+from qproll.task.loading import load_task
 
 REPO = Path(__file__).parents[2]
 SHIPPED = sorted((REPO / "problems").glob("*.yaml"))

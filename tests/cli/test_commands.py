@@ -19,7 +19,7 @@ FAKE_TASK = HERE / "data" / "fake_spin.yaml"
 
 @pytest.fixture
 def fake_backends(monkeypatch, fakes):
-    """``qproll run`` builds the fake plant and controller instead of sim/qproll.controller."""
+    """``qproll run`` builds the fake plant and controller instead of sim/qproll.control.controller."""
     made = {}
 
     def plant(task):
@@ -143,12 +143,12 @@ def test_missing_model_file_in_run(tmp_path, capsys):
 
 
 def test_missing_back_end_says_so(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "qproll.bench_tick", None)
+    monkeypatch.setitem(sys.modules, "qproll.apps.bench_tick", None)
     assert main(["bench", "tick", str(FAKE_TASK)]) == 2
     err = capsys.readouterr().err
-    assert "qproll.bench_tick.bench_tick" in err and "not part of this installation" in err
+    assert "qproll.apps.bench_tick.bench_tick" in err and "not part of this installation" in err
     with pytest.raises(BackendMissing, match="has no 'nothing_here'"):
-        cli._backend("qproll.config", "nothing_here", "a test")
+        cli._backend("qproll.task.schema", "nothing_here", "a test")
 
 
 def test_plot_redraws_a_run_folder(tmp_path, capsys, fake_task, run_fake):

@@ -1,4 +1,4 @@
-"""qproll.compare: the override mechanism, the aggregation, and one short real comparison in which the
+"""qproll.apps.compare: the override mechanism, the aggregation, and one short real comparison in which the
 physics makes the difference (a wide, quick turn: the baseline's grip decays as the fingertips roll)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from qproll.compare import (
+from qproll.apps.compare import (
     OverrideError,
     Scenario,
     aggregate,
@@ -22,7 +22,7 @@ from qproll.compare import (
     parse_path,
     scenario_task,
 )
-from qproll.config import ConfigError
+from qproll.task.schema import ConfigError
 
 REPO = Path(__file__).parents[2]
 CYL = REPO / "problems" / "cylinder_spin.yaml"
@@ -210,7 +210,7 @@ def test_qp_keeps_the_grasp_where_the_baseline_loses_it():
 
 def test_main_writes_json_and_markdown(tmp_path, monkeypatch):
     """The command line, with the runs replaced (their content is tested above)."""
-    import qproll.compare as cmp_mod
+    import qproll.apps.compare as cmp_mod
 
     def fake_compare(task_path, controllers, seeds, scenarios, *a, **k):
         return [

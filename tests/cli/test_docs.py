@@ -7,7 +7,7 @@ from pathlib import Path
 
 from pydantic import BaseModel
 
-from qproll.config import TaskConfig
+from qproll.task.schema import TaskConfig
 
 DOC = Path(__file__).parents[2] / "docs" / "tasks.md"
 # Sections documented once (a pose's keys are described in the pose paragraph).

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
+from qproll.apps.runlog import load_log
 from qproll.cli import main
-from qproll.config import load_task
-from qproll.runlog import load_log
+from qproll.task.loading import load_task
 
 REPO = Path(__file__).parents[2]
 TASK = REPO / "problems" / "cylinder_spin.yaml"

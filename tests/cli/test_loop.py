@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from qproll.loop import EndReason, run_loop
-from qproll.runlog import RunLog, load_log
+from qproll.apps.loop import EndReason, run_loop
+from qproll.apps.runlog import RunLog, load_log
 
 
 def _folder_complete(out):

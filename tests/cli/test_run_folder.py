@@ -13,8 +13,8 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from qproll.config import parse_task
-from qproll.runlog import CONSTANTS, FIELDS, load_log
+from qproll.apps.runlog import CONSTANTS, FIELDS, load_log
+from qproll.task.loading import parse_task
 
 SUMMARY_KEYS = {
     "task", "controller", "solver", "plant", "seed", "duration_s", "ticks", "success", "grasp_maintained",

@@ -13,14 +13,9 @@ import yaml
 from pydantic import TypeAdapter
 
 from qproll.cli import main
-from qproll.config import (
-    GraspContactConfig,
-    Shape,
-    check_initial_grasp,
-    contact_target,
-    load_task,
-    object_sdf,
-)
+from qproll.task.feasibility import check_initial_grasp, contact_target, object_sdf
+from qproll.task.loading import load_task
+from qproll.task.schema import GraspContactConfig, Shape
 
 REPO = Path(__file__).parents[2]
 SHIPPED = sorted((REPO / "problems").glob("*.yaml"))

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qproll import mechanics
-from qproll.config import load_task
-from qproll.controller import QPController
-from qproll.kinematics import HandKinematics
+from qproll.control.controller import QPController
+from qproll.control.kinematics import HandKinematics
+from qproll.mechanics import rates
+from qproll.task.loading import load_task
 
 ROOT = Path(__file__).resolve().parents[2]
 CYLINDER = ROOT / "problems" / "cylinder_spin.yaml"
@@ -52,8 +52,8 @@ class Tick:
         sensed = controller.sensing.update(obs)
         assert sensed.ok, sensed.hold_reasons
         self.state = controller.sensing.grasp_state()
-        self.terms = mechanics.finger_terms(self.state)
-        self.system = mechanics.assemble(self.state, terms=self.terms)
+        self.terms = rates.finger_terms(self.state)
+        self.system = rates.assemble(self.state, terms=self.terms)
         controller._fill_params(self.terms, 0.0, True)
         self.P = controller.problem.P
 

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from qproll import lie
-from qproll.anchor import ANCHOR_FRAMES, PoseAnchor
-from qproll.controller import QPController
-from qproll.kinematics import HandKinematics
+from qproll.control.anchor import ANCHOR_FRAMES, PoseAnchor
+from qproll.control.controller import QPController
+from qproll.control.kinematics import HandKinematics
+from qproll.mechanics import lie
 
 
 def test_frames_of_a_moving_object_are_carried_back_to_the_start(rng):

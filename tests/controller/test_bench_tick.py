@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from qproll.bench_tick import bench_tick, format_table
+from qproll.apps.bench_tick import bench_tick, format_table
 
 
 def test_bench_tick_reports_each_solver_and_the_baseline(cylinder_start, tmp_path):

@@ -1,5 +1,5 @@
 """The compiled assembly (casadi-generated C, zero-copy buffers) against the numpy reference built on
-qproll.mechanics: the same QP, condensation map and desired twist to 1e-12 on random states."""
+qproll.mechanics.rates: the same QP, condensation map and desired twist to 1e-12 on random states."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import copy
 import numpy as np
 import pytest
 
-from qproll import lie, mechanics
 from qproll._codegen_cache import find_compiler
+from qproll.mechanics import lie, rates
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -34,8 +34,8 @@ def _random_observation(obs0, rng):
 
 @pytest.fixture(scope="module")
 def compiled_controller(cylinder_start):
-    from qproll.controller import QPController
-    from qproll.kinematics import HandKinematics
+    from qproll.control.controller import QPController
+    from qproll.control.kinematics import HandKinematics
 
     task, names, obs = cylinder_start
     c = QPController(task, HandKinematics.from_task(task, joint_names=names), assembly="compiled")
@@ -64,8 +64,8 @@ def test_compiled_and_numpy_assembly_agree_on_random_states(compiled_controller,
         c.dq_cmd[:] = rng.normal(scale=0.1, size=c.sizes.nq)
         # reference: mechanics + numpy assembly
         state = c.sensing.grasp_state()
-        terms = mechanics.finger_terms(state)
-        system = mechanics.assemble(state, terms=terms)
+        terms = rates.finger_terms(state)
+        system = rates.assemble(state, terms=terms)
         c._fill_params(terms, t, True)
         ref = prob.assemble(system, c.kin.q, c.dq_cmd, reference=True).copy()
         M_ref, m0_ref, V_ref = P.Mmap.copy(), P.m0.copy(), P.V_des.copy()
@@ -94,8 +94,8 @@ def test_controller_runs_the_compiled_path(compiled_controller, cylinder_start):
 
 
 def test_no_compiler_falls_back_to_numpy_and_says_so(cylinder_start, monkeypatch, tmp_path):
-    from qproll.controller import QPController
-    from qproll.kinematics import HandKinematics
+    from qproll.control.controller import QPController
+    from qproll.control.kinematics import HandKinematics
 
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))  # a missing compiler, an empty cache
     monkeypatch.setenv("QPROLL_CACHE", str(tmp_path))

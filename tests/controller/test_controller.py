@@ -8,12 +8,12 @@ import copy
 import numpy as np
 import pytest
 
-from qproll import mechanics
-from qproll.controller import FeedforwardController, QPController, make_controller
-from qproll.errors import QprollError
-from qproll.kinematics import HandKinematics
-from qproll.plant import CommandMode
-from qproll.qp.data import QPStatus, SolveResult
+from qproll.control.controller import FeedforwardController, QPController, make_controller
+from qproll.control.kinematics import HandKinematics
+from qproll.control.plant import CommandMode
+from qproll.control.qp.data import QPStatus, SolveResult
+from qproll.mechanics import rates
+from qproll.mechanics.errors import QprollError
 
 
 def _obs_copy(obs):
@@ -126,7 +126,7 @@ def test_stale_vision_turns_pose_feedback_off(cylinder_start, new_controller):
 
 
 def test_feedforward_baseline_is_the_min_norm_inversion(cylinder_start):
-    """The baseline's commanded rate (before smoothing) is mechanics.feedforward's, and with feedback it
+    """The baseline's commanded rate (before smoothing) is rates.feedforward's, and with feedback it
     adds K_p log(T_des T_wo⁻¹)."""
     task, names, obs = cylinder_start
     kin = HandKinematics.from_task(task, joint_names=names)
@@ -141,7 +141,7 @@ def test_feedforward_baseline_is_the_min_norm_inversion(cylinder_start):
     cmd = ff.step(obs2)
     state = ff.sensing.grasp_state()
     _, V_ff = ff.motion.sample(1.0)
-    dq = mechanics.feedforward(state, V_ff, kin.J)
+    dq = rates.feedforward(state, V_ff, kin.J)
     np.testing.assert_allclose(cmd.dq_des, np.clip(dq, -ff.v_max, ff.v_max), atol=1e-12)
     fb = FeedforwardController(
         t2, HandKinematics.from_task(task, joint_names=names), feedback=True, assembly="numpy"

@@ -8,9 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from qproll import lie
-from qproll.errors import InvalidInputError
-from qproll.kinematics import HandKinematics
+from qproll.control.kinematics import HandKinematics
+from qproll.mechanics import lie
+from qproll.mechanics.errors import InvalidInputError
 
 DATA = Path(__file__).parent / "data"
 HAND = DATA / "hand3.xml"

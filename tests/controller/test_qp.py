@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from qproll import mechanics
-from qproll.qp.data import QPStatus
-from qproll.qp.solvers import make_backend
-from qproll.qp.tasks import W_CENTRING, W_GRIP, W_JOINT, W_WRENCH
+from qproll.control.qp.data import QPStatus
+from qproll.control.qp.solvers import make_backend
+from qproll.control.qp.tasks import W_CENTRING, W_GRIP, W_JOINT, W_WRENCH
+from qproll.mechanics.rates import feedforward, forward_rates
 
 SPIN = np.array([0.0, 0.0, 0.8, 0.0, 0.0, 0.0])  # 0.8 rad/s about the support axis (world z, through 0)
 
@@ -37,7 +37,7 @@ def test_unconstrained_qp_is_the_papers_feedforward(tick):
     tick.P.V_des[:] = SPIN
     qp = unconstrained(tick)
     dq = solve(qp)
-    dq_ff = mechanics.feedforward(tick.state, SPIN, tick.c.kin.J)
+    dq_ff = feedforward(tick.state, SPIN, tick.c.kin.J)
     np.testing.assert_allclose(dq, dq_ff, atol=1e-7 * np.abs(dq_ff).max())
     x = tick.c.problem.predict(dq)
     np.testing.assert_allclose(tick.P.S @ x[tick.c.sizes.zeta], SPIN, atol=1e-9)
@@ -49,7 +49,7 @@ def test_qp_rates_through_the_forward_mechanics_give_the_qp_object_twist(tick):
     dq = solve(tick.assemble())
     s = tick.c.sizes
     x = tick.c.problem.predict(dq)
-    rates = mechanics.forward_rates(tick.state, tick.c.kin.J @ dq)
+    rates = forward_rates(tick.state, tick.c.kin.J @ dq)
     np.testing.assert_allclose(tick.P.S @ x[s.zeta], rates.V_o, atol=1e-10)
     for i in range(s.n):
         np.testing.assert_allclose(x[s.vf(i)], rates.V_f[i], atol=1e-10)
@@ -127,7 +127,7 @@ def test_normal_force_at_its_minimum(tick):
     P.gain[0] = 50.0
     qp = tick.assemble()
     dq = solve(qp)
-    rates = mechanics.forward_rates(tick.state, tick.c.kin.J @ dq)
+    rates = forward_rates(tick.state, tick.c.kin.J @ dq)
     lam = [_lam_plus(tick, rates, i, dt) for i in range(3)]
     # fingers 1, 2 start ~1e-9 N below finger 0's force: the barrier recovers that at γ|h|, not at once
     assert min(lam) >= lam0 - 1e-8
@@ -135,7 +135,7 @@ def test_normal_force_at_its_minimum(tick):
     # without the bound the grip task would have lowered it
     P.fn_bounds[0] = 0.0
     dq_free = solve(tick.assemble())
-    rates = mechanics.forward_rates(tick.state, tick.c.kin.J @ dq_free)
+    rates = forward_rates(tick.state, tick.c.kin.J @ dq_free)
     assert _lam_plus(tick, rates, 0, dt) < lam0 - 1e-4
 
 
@@ -146,7 +146,7 @@ def test_friction_cone_at_its_margin(tick):
     P.V_des[:] = 3.0 * SPIN
 
     def usage(dq):
-        rates = mechanics.forward_rates(tick.state, tick.c.kin.J @ dq)
+        rates = forward_rates(tick.state, tick.c.kin.J @ dq)
         out = []
         for i, t in enumerate(tick.terms):
             B = P.B[i]
@@ -200,7 +200,7 @@ def test_contact_at_the_cap_edge(tick):
     """Finger 0's dome axis tilted so that its contact sits exactly on the cap edge (cos γ = a·ν), and a
     centring target beyond the edge pulls it outward: the QP keeps it on the cap (the forward mechanics'
     predicted a·ν⁺ ≥ cos γ) with the row active."""
-    from qproll.lie import exp_so3
+    from qproll.mechanics.lie import exp_so3
 
     P, c, dt = tick.P, tick.c, tick.c.dt
     nu = P.nu[0].copy()
@@ -213,7 +213,7 @@ def test_contact_at_the_cap_edge(tick):
     r = P.radius[0]
 
     def cap_value(dq):
-        rates = mechanics.forward_rates(tick.state, c.kin.J @ dq)
+        rates = forward_rates(tick.state, c.kin.J @ dq)
         return a @ (nu + dt * rates.q_f_dot[0] / r)
 
     P.cos_cap[0] = -1.0

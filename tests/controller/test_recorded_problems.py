@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qproll.controller import QPController
-from qproll.kinematics import HandKinematics
-from qproll.qp.data import QPData, QPStatus
-from qproll.qp.solvers import available_solvers, make_backend
+from qproll.control.controller import QPController
+from qproll.control.kinematics import HandKinematics
+from qproll.control.qp.data import QPData, QPStatus
+from qproll.control.qp.solvers import available_solvers, make_backend
 
 SOLVERS = available_solvers()
 # Joint-rate agreement with the reference [rad/s]. The joint-rate regulariser ρ = 1e-5 leaves H with

@@ -1,5 +1,5 @@
 """The slow paths (numpy assembly, full form, feedforward fallback) on the compiled rate equations give the
-commands of the reference mechanics (qproll.mechanics.finger_terms + assemble) on a closed-loop sequence."""
+commands of the reference mechanics (qproll.mechanics.rates.finger_terms + assemble) on a closed-loop sequence."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import copy
 import numpy as np
 import pytest
 
-from qproll.controller import FeedforwardController, QPController
-from qproll.kinematics import HandKinematics
+from qproll.control.controller import FeedforwardController, QPController
+from qproll.control.kinematics import HandKinematics
+from qproll.control.sensing import GRAVITY_W
 from qproll.mechanics_fast import RateSystemBuilder
-from qproll.sensing import GRAVITY_W
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from qproll.smoothing import CommandSmoother
+from qproll.control.smoothing import CommandSmoother
 
 DT = 0.002
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qproll.qp.data import QPData, QPStatus
-from qproll.qp.solvers import available_solvers, make_backend
+from qproll.control.qp.data import QPData, QPStatus
+from qproll.control.qp.solvers import available_solvers, make_backend
 
 SOLVERS = available_solvers()
 # Solver-specific accuracy on these small, well-conditioned problems (ADMM is looser).

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qproll import lie
-from qproll.config import MotionConfig
-from qproll.errors import InvalidInputError
-from qproll.trajectory import DesiredMotion, WrenchGoal, min_jerk
+from qproll.control.trajectory import DesiredMotion, WrenchGoal, min_jerk
+from qproll.mechanics import lie
+from qproll.mechanics.errors import InvalidInputError
+from qproll.task.schema import MotionConfig
 
 T0 = lie.make_pose(lie.exp_so3(np.array([0.2, -0.1, 0.3])), np.array([0.01, 0.02, 0.1]))
 HINGE = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])

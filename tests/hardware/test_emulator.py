@@ -29,7 +29,7 @@ from hardware.fakeplant import FakePlant
 from hardware.process import EmulatorProcess
 from hardware.states import HandState, SupervisorState, TerminationReason, WireMode
 from hardware.transport import UdpEndpoint
-from qproll.plant import Command
+from qproll.control.plant import Command
 
 # wall-clock tests: see the module docstring for the reruns
 pytestmark = [pytest.mark.slow, pytest.mark.flaky(reruns=2, reruns_delay=1)]
@@ -198,7 +198,7 @@ def test_duplicated_reordered_and_corrupted_datagrams_are_counted_not_used() -> 
 _CONTROLLER = """
 import sys, numpy as np
 from hardware.driver import HandDriver
-from qproll.plant import Command
+from qproll.control.plant import Command
 d = HandDriver({"hand_port": int(sys.argv[1]), "rate_hz": 500.0})
 obs = d.reset(0)
 q = obs.joints.q.copy()

@@ -79,7 +79,7 @@ def test_emulator_listens_where_the_task_says_the_hand_is() -> None:
     task_file = Path(__file__).resolve().parents[2] / "problems" / "cylinder_spin.yaml"
     if not task_file.is_file():
         pytest.skip("no cylinder_spin task")
-    from qproll.config import load_task
+    from qproll.task.loading import load_task
 
     task = load_task(task_file)
     task.plant.hardware = {"hand_port": 47123, "realtime_priority": 5}

@@ -9,7 +9,7 @@ from pydantic import ValidationError
 from hardware.config import HardwareConfig
 from hardware.states import SupervisorState, TerminationReason, WireMode
 from hardware.supervisor import Limits, Supervisor, shutdown_trajectory
-from qproll.plant import Command, CommandMode
+from qproll.control.plant import Command, CommandMode
 
 N = 3
 HARD = (np.full(N, -1.0), np.full(N, 1.0))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qproll import lie
+from qproll.mechanics import lie
 
 
 def random_rotation(rng: np.random.Generator, max_angle: float = np.pi) -> np.ndarray:
@@ -37,8 +37,8 @@ K_DIAG = np.diag([2.0, 2.0, 2.0, 2000.0, 2000.0, 2000.0])
 
 def random_grasp(seed: int, gravity: bool = True, n: int | None = None, F_ext: bool = True):
     """A random grasp in exact static equilibrium (random surface, stiffnesses, loads, object pose)."""
-    from qproll.equilibrium import anchors_for_grip
-    from qproll.surfaces import Cylinder, Ellipsoid, Fingertip, Sphere
+    from qproll.mechanics.equilibrium import anchors_for_grip
+    from qproll.mechanics.surfaces import Cylinder, Ellipsoid, Fingertip, Sphere
 
     rng = np.random.default_rng(seed)
     surface = [Sphere(0.04), Cylinder(0.03), Ellipsoid([0.05, 0.04, 0.03])][seed % 3]

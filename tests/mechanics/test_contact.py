@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from qproll import lie
-from qproll.contact import (
+from qproll.mechanics import lie
+from qproll.mechanics.contact import (
     contact_point_rate,
     fingertip_location_rate,
     normal_rate,
@@ -16,8 +16,8 @@ from qproll.contact import (
     parametrised_rates,
     rolling_map,
 )
-from qproll.errors import ContactError
-from qproll.surfaces import (
+from qproll.mechanics.errors import ContactError
+from qproll.mechanics.surfaces import (
     Cylinder,
     Ellipsoid,
     Plane,

@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qproll import lie
-from qproll.equilibrium import EquilibriumError, anchors_for_grip, static_equilibrium
-from qproll.grasp import EnvironmentJoint, grasp_from_poses
-from qproll.mechanics import forward_rates
-from qproll.surfaces import Cylinder, Ellipsoid, Fingertip, Sphere
+from qproll.mechanics import lie
+from qproll.mechanics.equilibrium import EquilibriumError, anchors_for_grip, static_equilibrium
+from qproll.mechanics.grasp import EnvironmentJoint, grasp_from_poses
+from qproll.mechanics.rates import forward_rates
+from qproll.mechanics.surfaces import Cylinder, Ellipsoid, Fingertip, Sphere
 
 from .conftest import K_DIAG, random_pose, random_spd
 

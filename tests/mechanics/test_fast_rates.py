@@ -14,14 +14,14 @@ import math
 import numpy as np
 import pytest
 
-from qproll import mechanics
 from qproll._codegen_cache import compile_or_reason
-from qproll.errors import ContactError
-from qproll.flexure import spring_wrench
-from qproll.grasp import EnvironmentJoint, FingerState, GraspState
-from qproll.lie import exp_se3, inv_pose
+from qproll.mechanics import rates
+from qproll.mechanics.errors import ContactError
+from qproll.mechanics.flexure import spring_wrench
+from qproll.mechanics.grasp import EnvironmentJoint, FingerState, GraspState
+from qproll.mechanics.lie import exp_se3, inv_pose
+from qproll.mechanics.surfaces import Cylinder, Ellipsoid, Fingertip, ImplicitSurface, Plane, Sphere
 from qproll.mechanics_fast import RateSystemBuilder
-from qproll.surfaces import Cylinder, Ellipsoid, Fingertip, ImplicitSurface, Plane, Sphere
 
 from .conftest import random_grasp, random_pose, random_rotation, random_spd
 
@@ -109,8 +109,8 @@ def assert_close(fast: np.ndarray, ref: np.ndarray, what: str) -> None:
 
 
 def assert_same_rates(terms, system, state: GraspState) -> None:
-    ref_terms = mechanics.finger_terms(state)
-    ref = mechanics.assemble(state, terms=ref_terms)
+    ref_terms = rates.finger_terms(state)
+    ref = rates.assemble(state, terms=ref_terms)
     for name in ("Omega_fo", "Omega_a", "D", "S", "N", "W_g"):
         assert_close(getattr(system, name), getattr(ref, name), name)
     assert len(system.terms) == len(terms) == state.n_fingers
@@ -169,13 +169,11 @@ def test_approximate_stiffness_matches_reference() -> None:
     builder = RateSystemBuilder(3, "hinge", exact=False)
     state = random_state(np.random.default_rng(5), 3, "hinge", Cylinder(0.03), [0.3, 1.5, 2.5])
     terms, system = builder.build(state)
-    ref_terms = mechanics.finger_terms(state, exact=False)
-    assert_close(
-        system.Omega_fo, mechanics.assemble(state, exact=False, terms=ref_terms).Omega_fo, "Omega_fo"
-    )
+    ref_terms = rates.finger_terms(state, exact=False)
+    assert_close(system.Omega_fo, rates.assemble(state, exact=False, terms=ref_terms).Omega_fo, "Omega_fo")
     for t, r in zip(terms, ref_terms, strict=True):
         assert_close(t.K, r.K, "K")
-    assert np.abs(terms[2].K - mechanics.finger_terms(state)[2].K).max() > 1e-3 * np.abs(terms[2].K).max()
+    assert np.abs(terms[2].K - rates.finger_terms(state)[2].K).max() > 1e-3 * np.abs(terms[2].K).max()
 
 
 def test_numpy_backend_is_the_reference() -> None:
@@ -185,7 +183,7 @@ def test_numpy_backend_is_the_reference() -> None:
     builder = RateSystemBuilder(2, "prismatic", backend="numpy")
     assert builder.backend == "numpy"
     terms, system = builder.build(state)
-    ref = mechanics.assemble(state)
+    ref = rates.assemble(state)
     np.testing.assert_array_equal(system.Omega_fo, ref.Omega_fo)
     np.testing.assert_array_equal(terms[1].C, ref.terms[1].C)
 
@@ -202,7 +200,7 @@ def test_conforming_contact_names_the_finger(backend: str) -> None:
     rng = np.random.default_rng(2)
     state = random_state(rng, 3, "hinge", Concave(0.0127), [0.1, 0.2, 0.3])
     with pytest.raises(ContactError, match="conforming contact at finger 0"):
-        mechanics.finger_terms(state)
+        rates.finger_terms(state)
     with pytest.raises(ContactError, match="conforming contact at finger 0"):
         RateSystemBuilder(3, "hinge", backend=backend).build(state)
 
@@ -256,13 +254,13 @@ def test_cache_is_keyed_by_source(monkeypatch, tmp_path) -> None:
 
 
 def test_feedforward_from_the_builder() -> None:
-    """mechanics.feedforward on the builder's system gives the joint rates of the reference."""
+    """rates.feedforward on the builder's system gives the joint rates of the reference."""
     state = random_grasp(2, n=3)
     J = np.random.default_rng(6).normal(size=(18, 9))
     V_des = np.array([0.1, -0.2, 0.3, 0.01, 0.0, -0.02])
     _, system = RateSystemBuilder(3, state.env.kind).build(state)
-    ref = mechanics.feedforward(state, V_des, J)
-    fast = mechanics.feedforward(None, V_des, J, system=system)
+    ref = rates.feedforward(state, V_des, J)
+    fast = rates.feedforward(None, V_des, J, system=system)
     assert np.abs(fast - ref).max() <= 1e-9 * np.abs(ref).max()
 
 

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qproll import lie
-from qproll.flexure import deflection, spring_wrench, spring_wrench_rate, world_stiffness
+from qproll.mechanics import lie
+from qproll.mechanics.flexure import deflection, spring_wrench, spring_wrench_rate, world_stiffness
 
 from .conftest import random_pose, random_spd
 

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from qproll import lie
+from qproll.mechanics import lie
 
 TOL = 1e-12  # identities that hold to machine precision
 JL_TOL = 1e-13  # closed-form left Jacobians against the matrix-exponential series

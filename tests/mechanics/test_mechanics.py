@@ -7,11 +7,11 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from qproll import lie
-from qproll.equilibrium import anchors_for_grip
-from qproll.errors import ContactError, InvalidInputError, SingularGraspError
-from qproll.grasp import EnvironmentJoint, GraspState, grasp_from_poses
-from qproll.mechanics import (
+from qproll.mechanics import lie
+from qproll.mechanics.equilibrium import anchors_for_grip
+from qproll.mechanics.errors import ContactError, InvalidInputError, SingularGraspError
+from qproll.mechanics.grasp import EnvironmentJoint, GraspState, grasp_from_poses
+from qproll.mechanics.rates import (
     assemble,
     feedforward,
     finger_terms,
@@ -20,7 +20,7 @@ from qproll.mechanics import (
     object_map,
     sigma_min,
 )
-from qproll.surfaces import Cylinder, Fingertip, Sphere
+from qproll.mechanics.surfaces import Cylinder, Fingertip, Sphere
 
 from .conftest import K_DIAG, random_grasp
 

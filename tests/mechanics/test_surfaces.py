@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from qproll import lie
-from qproll.errors import ContactError, InvalidInputError
-from qproll.surfaces import (
+from qproll.mechanics import lie
+from qproll.mechanics.errors import ContactError, InvalidInputError
+from qproll.mechanics.surfaces import (
     Cylinder,
     Ellipsoid,
     Fingertip,

@@ -2,7 +2,8 @@
 
 import pytest
 
-from qproll.config import TaskConfig, parse_task
+from qproll.task.loading import parse_task
+from qproll.task.schema import TaskConfig
 
 # Two fingers on a free sphere; no hand file is loaded (the sensor models need only the task's numbers).
 _SENSOR_TASK_YAML = """

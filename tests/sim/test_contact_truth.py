@@ -7,9 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from qproll.config import load_task
-from qproll.lie import Ad
-from qproll.plant import Command, CommandMode
+from qproll.control.plant import Command, CommandMode
+from qproll.mechanics.lie import Ad
+from qproll.task.loading import load_task
 from sim.bench import RollingScript
 from sim.plant import SimPlant
 

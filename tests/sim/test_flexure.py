@@ -6,9 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from qproll.config import StiffnessConfig, load_task
-from qproll.flexure import spring_wrench
-from qproll.lie import Ad, exp_se3, inv_pose, log_se3
+from qproll.mechanics.flexure import spring_wrench
+from qproll.mechanics.lie import Ad, exp_se3, inv_pose, log_se3
+from qproll.task.loading import load_task
+from qproll.task.schema import StiffnessConfig
 from sim.build import build_model, build_spec
 from sim.flexure import (
     CompiledFlexure,
@@ -91,7 +92,7 @@ def test_chart_round_trip():
 
 def test_finite_deflection_wrench_equals_the_controller_law():
     """At 0.1 rad and 2 mm of deflection, the generalised force the plant applies is J_qᵀ of exactly
-    qproll.flexure.spring_wrench: mapped back through MuJoCo's own tip Jacobian, the wrenches agree."""
+    qproll.mechanics.flexure.spring_wrench: mapped back through MuJoCo's own tip Jacobian, the wrenches agree."""
     task = _task_with_full_K()
     m, idx = build_model(task)
     d = mujoco.MjData(m)

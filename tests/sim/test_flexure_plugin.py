@@ -7,8 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from qproll.config import StiffnessConfig, load_task
-from qproll.plant import Command
+from qproll.control.plant import Command
+from qproll.task.loading import load_task
+from qproll.task.schema import StiffnessConfig
 from sim.bench import RollingScript
 from sim.build import build_model
 from sim.flexure import flexure_terms

@@ -4,8 +4,9 @@ from pathlib import Path
 
 import numpy as np
 
-from qproll.config import InitialGraspConfig, load_task
-from qproll.plant import Command, Plant
+from qproll.control.plant import Command, Plant
+from qproll.task.loading import load_task
+from qproll.task.schema import InitialGraspConfig
 from sim.plant import SimPlant
 
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qproll.config import load_task
+from qproll.task.loading import load_task
 from sim.bench import bench_sim, stiffness_is_stable
 
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"

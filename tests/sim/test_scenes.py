@@ -8,9 +8,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from qproll.config import load_task
-from qproll.kinematics import HandKinematics
-from qproll.plant import Command
+from qproll.control.kinematics import HandKinematics
+from qproll.control.plant import Command
+from qproll.task.loading import load_task
 from sim.build import build_model
 from sim.plant import SimPlant
 
@@ -186,7 +186,7 @@ def test_wrist_hand_runs_the_cylinder_task():
 def test_other_object_shapes_are_grasped(shape):
     """Ellipsoid and rounded box (three slabs + twelve edge capsules) as free objects in the sphere task:
     every dome touches after settling, and 0.5 s later the object is still held (no MuJoCo warning)."""
-    from qproll.config import BoxShape, EllipsoidShape
+    from qproll.task.schema import BoxShape, EllipsoidShape
 
     task = load_task(ROOT / "problems" / "sphere_reorient.yaml")
     task.object.shape = EllipsoidShape(**shape) if shape["type"] == "ellipsoid" else BoxShape(**shape)
@@ -201,7 +201,7 @@ def test_other_object_shapes_are_grasped(shape):
 
 
 def test_prismatic_support():
-    from qproll.config import EnvironmentConfig
+    from qproll.task.schema import EnvironmentConfig
 
     task = load_task(ROOT / "problems" / "cylinder_spin.yaml")
     task.object.environment = EnvironmentConfig(type="prismatic", axis=[0, 0, 1], friction_loss=0.01)

@@ -13,10 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from qproll import lie
-from qproll.config import EncoderConfig, TactileSensorConfig, VisionSensorConfig
-from qproll.errors import InvalidInputError
-from qproll.flexure import spring_wrench
+from qproll.mechanics import lie
+from qproll.mechanics.errors import InvalidInputError
+from qproll.mechanics.flexure import spring_wrench
+from qproll.task.schema import EncoderConfig, TactileSensorConfig, VisionSensorConfig
 from sim.sensors import Encoders, SensorSuite, TactileSensor, VisionSensor
 
 DT = 1e-3
@@ -39,7 +39,7 @@ NU = np.array([0.3, -0.4, math.sqrt(1 - 0.25)])
 
 
 def _flexure_wrench_a(T_af: np.ndarray) -> np.ndarray:
-    """Reference spring law in {a}: F^a = −Ad_{T_f0a}ᵀ K log(T_af0⁻¹ T_af), built from qproll.lie only."""
+    """Reference spring law in {a}: F^a = −Ad_{T_f0a}ᵀ K log(T_af0⁻¹ T_af), built from qproll.mechanics.lie only."""
     T_f0a = lie.inv_pose(T_AF0)
     return -lie.Ad(T_f0a).T @ K @ lie.log_se3(T_f0a @ T_af)
 
@@ -78,7 +78,7 @@ def test_noise_off_passes_the_true_state_and_the_flexure_law_through():
 
 
 def test_wrench_is_the_controllers_spring_law_of_the_reported_pose():
-    """With noise on, F^a = qproll.flexure.spring_wrench(T_af0, T̂_af, K) with T_wa = I, to 1e-12: the
+    """With noise on, F^a = qproll.mechanics.flexure.spring_wrench(T_af0, T̂_af, K) with T_wa = I, to 1e-12: the
     reported pose and wrench are one measurement."""
     for r in _frames(_tactile(1, deflection_noise_rad=1e-2, deflection_noise_m=1e-3), 50):
         F = spring_wrench(T_AF0, r.T_af, K)

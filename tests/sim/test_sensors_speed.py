@@ -15,9 +15,9 @@ import math
 import numpy as np
 import pytest
 
-from qproll import lie
-from qproll.config import TactileSensorConfig, VisionSensorConfig
-from qproll.flexure import deflection
+from qproll.mechanics import lie
+from qproll.mechanics.flexure import deflection
+from qproll.task.schema import TactileSensorConfig, VisionSensorConfig
 from sim.sensors import SensorSuite, TactileSensor, VisionSensor, _perturb_direction
 
 EPS = 1e-9  # the sensors' tolerance on the frame grid and on delivery

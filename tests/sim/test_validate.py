@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qproll import lie
-from qproll.config import load_task
+from qproll.mechanics import lie
+from qproll.task.loading import load_task
 from sim.plant import SimPlant
 from sim.validate import _rate_profile, _slope, _twist_slope, check_model
 

@@ -1,0 +1,156 @@
+"""Benchmark of one controller tick: observation → grasp state → assembly → solve → ruckig.
+
+The states are realistic and drift: a closed-loop run of the task (QP controller with the default solver
+on the MuJoCo plant) is recorded first, then every controller (the QP controller once per solver, and
+the paper's Ω-inversion baseline) replays the same observations in this process, each tick timed with
+``time.perf_counter`` around ``controller.step``. Nothing of the plant is inside the timed region.
+
+Result: ``{"<controller>:<solver>": {"median_us", "p99_us", "cpu_median_us", "cpu_p99_us", "mean_us",
+"max_us", "ticks", "phases_us", "statuses"}}`` (wall time, and the thread's CPU time, which leaves out
+preemption by other processes) with the baseline as ``"feedforward:none"``, plus ``"_meta"`` (task, CPU count,
+assembly, versions).
+"""
+
+from __future__ import annotations
+
+import copy
+import gc
+import json
+import os
+import platform
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from qproll.control.kinematics import HandKinematics
+from qproll.task.loading import load_task
+from qproll.task.schema import TaskConfig
+
+__all__ = ["bench_tick", "format_table", "record_observations"]
+
+DEFAULT_SOLVERS = ("daqp", "proxqp", "osqp")
+
+
+def record_observations(task: TaskConfig, ticks: int) -> tuple[list, tuple[str, ...]]:
+    """Observations of a closed-loop run of ``task`` (QP controller, default solver, MuJoCo plant)."""
+    from qproll.control.controller import QPController
+    from sim.plant import SimPlant  # the bench needs the simulator; sim depends on qproll, not back
+
+    plant = SimPlant(task)
+    try:
+        obs = plant.reset()
+        names = plant.joint_names
+        c = QPController(task, HandKinematics.from_task(task, joint_names=names))
+        c.reset(obs)
+        out = [obs]
+        for _ in range(ticks):
+            plant.write(c.step(obs))
+            plant.step(c.dt)
+            obs = plant.read()
+            out.append(copy.deepcopy(obs))
+    finally:
+        plant.close()
+    return out, names
+
+
+def _time_controller(controller, observations: list) -> dict:
+    controller.reset(observations[0])
+    times = np.empty(len(observations) - 1)
+    cpu = np.empty(len(observations) - 1)
+    phases: dict[str, list[float]] = {}
+    statuses: dict[str, int] = {}
+    # The recorded observations are many small objects; left to the collector, every full collection
+    # would walk them and show up as a millisecond tick that the control loop itself does not have.
+    gc.collect()
+    gc.freeze()
+    for k, obs in enumerate(observations[1:]):
+        c0 = time.thread_time()
+        t0 = time.perf_counter()
+        controller.step(obs)
+        times[k] = time.perf_counter() - t0
+        cpu[k] = time.thread_time() - c0
+        info = controller.last_info
+        statuses[info.status.value] = statuses.get(info.status.value, 0) + 1
+        for name, v in info.phases_s.items():
+            phases.setdefault(name, []).append(v)
+    gc.unfreeze()
+    us, cpu_us = times * 1e6, cpu * 1e6
+    return {
+        "median_us": float(np.median(us)),
+        "p99_us": float(np.percentile(us, 99)),
+        # CPU time of this thread: what the tick costs without the preemption a shared machine adds
+        "cpu_median_us": float(np.median(cpu_us)),
+        "cpu_p99_us": float(np.percentile(cpu_us, 99)),
+        "mean_us": float(us.mean()),
+        "max_us": float(us.max()),
+        "ticks": len(us),
+        "phases_us": {k: float(np.median(v) * 1e6) for k, v in phases.items()},
+        "statuses": statuses,
+    }
+
+
+def bench_tick(
+    task_path: str | Path | TaskConfig,
+    solvers: Sequence[str] | None = None,
+    ticks: int = 2000,
+    json_path: str | Path | None = None,
+    observations: list | None = None,
+) -> dict:
+    """Time the QP controller per solver and the Ω-inversion baseline over ``ticks`` recorded ticks.
+
+    Args:
+        task_path: task file (or a loaded task).
+        solvers: backend names (default: daqp, proxqp, osqp).
+        ticks: number of timed ticks (≥ 2000 for the project's figures).
+        json_path: where to write the result as JSON.
+        observations: replay these instead of recording a run (joint names must be the model's order).
+    """
+    from qproll.control.controller import FeedforwardController, QPController
+
+    task = task_path if isinstance(task_path, TaskConfig) else load_task(task_path)
+    if observations is None:
+        observations, names = record_observations(task, ticks)
+    else:
+        names = None
+    result: dict = {}
+    note = ""
+    for name in solvers or DEFAULT_SOLVERS:
+        c = QPController(task, HandKinematics.from_task(task, joint_names=names), solver=name)
+        note = note or c.assembly_note
+        result[f"qp:{name}"] = _time_controller(c, observations)
+    ff = FeedforwardController(task, HandKinematics.from_task(task, joint_names=names), feedback=False)
+    result["feedforward:none"] = _time_controller(ff, observations)
+    import casadi
+    import daqp  # noqa: F401  (its version is not exposed; the import proves it is there)
+    import ruckig
+
+    result["_meta"] = {
+        "task": task.name,
+        "cpus": os.cpu_count(),
+        "machine": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS", ""),
+        "assembly": "numpy" if note else "compiled",
+        "assembly_note": note,
+        "casadi": casadi.__version__,
+        "ruckig": getattr(ruckig, "__version__", ""),
+        "load_average": list(os.getloadavg()),
+    }
+    if json_path is not None:
+        Path(json_path).write_text(json.dumps(result, indent=2))
+    return result
+
+
+def format_table(result: dict) -> str:
+    """The result as a text table (one row per controller:solver)."""
+    head = f"{'controller:solver':24s} {'median µs':>10s} {'p99 µs':>10s} {'cpu med':>8s} {'cpu p99':>8s}"
+    lines = [f"{head} {'ticks':>6s}  statuses"]
+    for key, r in result.items():
+        if key.startswith("_"):
+            continue
+        st = ", ".join(f"{k} {v}" for k, v in r["statuses"].items())
+        row = f"{key:24s} {r['median_us']:10.1f} {r['p99_us']:10.1f} {r['cpu_median_us']:8.1f} {r['cpu_p99_us']:8.1f}"
+        lines.append(f"{row} {r['ticks']:6d}  {st}")
+    return "\n".join(lines)

@@ -1,0 +1,182 @@
+"""The desired object motion T_des(t), V_ff(t) and the desired environment wrench, from the task's
+:class:`qproll.task.schema.MotionConfig`.
+
+Times are measured from the start of the motion (the controller's reset) [s]; twists are spatial (world
+frame, MR order (ω, v)).
+
+* **Waypoints.** Each waypoint is a pose relative to the initial object pose T₀: for an object on a hinge
+  or screw, ``angle_rad`` turns it about the joint's screw axis S, T_k = exp([S] angle) T₀; otherwise a
+  rotation vector (world axes, about the object origin) and a translation, T_k = (exp([ω]) R₀, p₀ + Δp).
+  Between waypoints the pose follows the constant-twist path T(t) = exp(s(τ) ξ_k) T_k with
+  ξ_k = log(T_{k+1} T_k⁻¹)^∨ and minimum-jerk timing s(τ) = 10τ³ − 15τ⁴ + 6τ⁵, so V_ff = ṡ ξ_k. Before
+  the first waypoint (if its time is positive) the path starts at T₀; after the last it holds.
+* **Twist profile.** Piecewise-constant spatial twists V_k for durations d_k: T(t) = exp(V_k (t − t_k)) T_k.
+* **Wrench goal.** The along-axis force the object should apply to the environment, â·(−f_ext) [N], ramps
+  from its value at the start to ``target_n`` at ``rate_n_per_s`` (a step if the rate is 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qproll.mechanics import lie
+from qproll.mechanics.errors import InvalidInputError, require_pose
+from qproll.task.schema import MotionConfig
+
+__all__ = ["DesiredMotion", "WrenchGoal", "min_jerk"]
+
+
+def _exp_coefficients(x: float) -> tuple[float, float, float]:
+    """sin x/x, (1 − cos x)/x², (x − sin x)/x³, by their series below 0.5 (no cancellation)."""
+    if x < 0.5:
+        x2 = x * x
+        return (
+            1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0)))),
+            0.5 - x2 / 24.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0 * (1.0 - x2 / 132.0)))),
+            1.0 / 6.0
+            - x2 / 120.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0 * (1.0 - x2 / 156.0)))),
+        )
+    s = math.sin(x)
+    return s / x, 2.0 * math.sin(0.5 * x) ** 2 / (x * x), (x - s) / (x * x * x)
+
+
+class _Screw:
+    """exp(s ξ) for a fixed twist ξ and any s, from precomputed [ω], [ω]², [ω]v, [ω]²v (Rodrigues)."""
+
+    def __init__(self, xi: np.ndarray):
+        w, v = xi[:3], xi[3:]
+        self.theta = math.sqrt(float(w @ w))
+        self.K = lie.skew(w)
+        self.K2 = self.K @ self.K
+        # rows: [I | v], [K | Kv], [K² | K²v] side by side, so one product with (1, sa, s²b) gives R and
+        # with (s, s²b, s³c) gives p
+        self._basis = np.stack([np.eye(3), self.K, self.K2]).reshape(3, 9)
+        self._pbasis = np.stack([v, self.K @ v, self.K2 @ v])
+        self._c = np.zeros(3)
+
+    def exp(self, s: float, out: np.ndarray) -> np.ndarray:
+        a, b, c = _exp_coefficients(abs(s) * self.theta)
+        k = self._c
+        k[0], k[1], k[2] = 1.0, s * a, s * s * b
+        out[:3, :3] = (k @ self._basis).reshape(3, 3)
+        k[0], k[2] = s, s * s * s * c
+        k[1] = s * s * b
+        out[:3, 3] = k @ self._pbasis
+        return out
+
+
+def min_jerk(tau: float) -> tuple[float, float]:
+    """s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ and ds/dτ on τ ∈ [0, 1] (clamped outside)."""
+    if tau <= 0.0:
+        return 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0
+    t2 = tau * tau
+    return t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), 30.0 * t2 * (1.0 - 2.0 * tau + t2)
+
+
+class DesiredMotion:
+    """T_des(t) and V_ff(t) for one run (see the module docstring).
+
+    Args:
+        motion: the task's motion section.
+        T_wo0: the object pose at the start [m].
+        joint_axis: the environment joint's screw axis S (6,) for ``angle_rad`` waypoints, or None.
+    """
+
+    def __init__(self, motion: MotionConfig, T_wo0: np.ndarray, joint_axis: np.ndarray | None = None):
+        T0 = require_pose(T_wo0, "initial object pose T_wo0").copy()
+        self.T_wo0 = T0
+        self._times: list[float] = []
+        self._poses: list[np.ndarray] = []  # T_k at the start of each segment
+        self._twists: list[np.ndarray] = []  # ξ_k (waypoints) or V_k (profile)
+        self._min_jerk = motion.waypoints is not None
+        if motion.waypoints is not None:
+            times, poses = [], []
+            for w in motion.waypoints:
+                times.append(w.t_s)
+                poses.append(self._waypoint_pose(w, T0, joint_axis))
+            if times[0] > 0.0:
+                times.insert(0, 0.0)
+                poses.insert(0, T0)
+            for k in range(len(times) - 1):
+                self._times.append(times[k])
+                self._poses.append(poses[k])
+                self._twists.append(lie.log_se3(poses[k + 1] @ lie.inv_pose(poses[k])))
+            self._times.append(times[-1])
+            self._poses.append(poses[-1])
+        else:
+            t, T = 0.0, T0
+            for seg in motion.twist_profile or []:
+                V = np.array(seg.twist, dtype=float)
+                self._times.append(t)
+                self._poses.append(T)
+                self._twists.append(V)
+                T = lie.exp_se3(V * seg.duration_s) @ T
+                t += seg.duration_s
+            self._times.append(t)
+            self._poses.append(T)
+        self.duration_s = self._times[-1]
+        self._screws = [_Screw(xi) for xi in self._twists]
+        self._E = np.eye(4)
+
+    @staticmethod
+    def _waypoint_pose(w, T0: np.ndarray, joint_axis: np.ndarray | None) -> np.ndarray:
+        if w.angle_rad is not None:
+            if joint_axis is None:
+                raise InvalidInputError("a waypoint gives angle_rad but the object has no hinge or screw")
+            return lie.exp_se3(np.asarray(joint_axis, dtype=float) * w.angle_rad) @ T0
+        T = T0.copy()
+        if w.rotation_rad is not None:
+            T[:3, :3] = lie.exp_so3(np.array(w.rotation_rad, dtype=float)) @ T0[:3, :3]
+        T[:3, 3] = T0[:3, 3] + np.array(w.translation_m, dtype=float)
+        return T
+
+    def _segment(self, t: float) -> int:
+        k = 0
+        n = len(self._twists)
+        while k + 1 < n and t >= self._times[k + 1]:
+            k += 1
+        return k
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(T_des(t), V_ff(t)) [m, (rad/s, m/s)]."""
+        if not self._twists or t >= self.duration_s:
+            return self._poses[-1].copy(), np.zeros(6)
+        t = max(t, 0.0)
+        k = self._segment(t)
+        t0, t1 = self._times[k], self._times[k + 1]
+        xi = self._twists[k]
+        if self._min_jerk:
+            s, ds = min_jerk((t - t0) / (t1 - t0))
+            return self._screws[k].exp(s, self._E) @ self._poses[k], (ds / (t1 - t0)) * xi
+        return self._screws[k].exp(t - t0, self._E) @ self._poses[k], xi.copy()
+
+    def pose_error(self, t: float, T_wo: np.ndarray) -> np.ndarray:
+        """log(T_des(t) T_wo⁻¹)^∨: the spatial twist that moves T_wo onto T_des in unit time."""
+        T_des, _ = self.sample(t)
+        return lie.log_se3(T_des @ lie.inv_pose(T_wo))
+
+
+class WrenchGoal:
+    """Desired along-axis force of the object on the environment, f*(t) [N], and its rate [N/s]."""
+
+    def __init__(self, target_n: float, rate_n_per_s: float, f_start_n: float = 0.0):
+        if not (math.isfinite(target_n) and math.isfinite(rate_n_per_s) and math.isfinite(f_start_n)):
+            raise InvalidInputError("wrench goal values must be finite")
+        self.target_n = float(target_n)
+        self.rate = abs(float(rate_n_per_s))
+        self.f_start_n = float(f_start_n)
+
+    def sample(self, t: float) -> tuple[float, float]:
+        """(f*(t), ḟ*(t)) [N, N/s]."""
+        gap = self.target_n - self.f_start_n
+        if self.rate == 0.0 or gap == 0.0:
+            return self.target_n, 0.0
+        t_end = abs(gap) / self.rate
+        if t >= t_end:
+            return self.target_n, 0.0
+        sign = 1.0 if gap > 0.0 else -1.0
+        return self.f_start_n + sign * self.rate * max(t, 0.0), sign * self.rate
