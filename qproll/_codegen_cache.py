@@ -1,7 +1,7 @@
 """Compile casadi Functions to a shared library once, and cache it outside the source tree.
 
-This is the one compiled-code cache of the project: the rate equations (:mod:`qproll.mechanics_fast`),
-the QP assembly (:mod:`qproll.control.qp.codegen`) and the plant's flexure law (``sim.flexure``) all build through
+This is the one compiled-code cache of the project: the QP assembly (:mod:`qproll.control.qp.codegen`),
+and the plant's compiled paths (``sim.flexure``, ``sim.servo``, ``sim.tactile_form``) all build through
 it. docs/controller.md §Compiled-code cache describes it for users.
 
 Location: ``$QPROLL_CACHE/codegen`` if ``QPROLL_CACHE`` is set, else ``$XDG_CACHE_HOME/qproll/codegen``,

@@ -1,9 +1,12 @@
-"""From an :class:`~qproll.control.plant.Observation` to a :class:`~qproll.mechanics.grasp.GraspState`, with explicit
+"""From an :class:`~qproll.control.plant.Observation` to the tick's raw grasp quantities, with explicit
 handling of stale and invalid readings.
 
-Per tick the grasp is rebuilt from the measured joint angles (anchor poses by forward kinematics), the
-latest usable tactile frame of each finger (fingertip pose T_af, contact direction ν, contact wrench) and
-the latest usable object pose:
+Per tick :meth:`GraspSensing.update` fills a :class:`TickInputs` from the measured joint angles (anchor poses
+and Jacobians by forward kinematics), the latest usable tactile frame of each finger (fingertip pose T_af,
+contact direction ν, contact wrench F^a) and the latest usable object pose. Nothing else is built per tick:
+the compiled QP assembly reads these arrays directly. The world-frame quantities follow on request
+(:meth:`GraspSensing.derive`), and a :class:`~qproll.mechanics.grasp.GraspState` only for the reference
+mechanics (:meth:`GraspSensing.grasp_state`, the controller's slow paths and the tests):
 
 * fingertip pose T_wf = T_wa T_af; contact point p = c + r R_wf ν; object normal n = −R_wf ν
   (it points into the dome); contact wrench F_con = Ad_{T_aw}ᵀ F^a (plant.py's sign and frame);
@@ -31,7 +34,7 @@ from qproll.mechanics.grasp import GRAVITY_W, EnvironmentJoint, FingerState, Gra
 from qproll.mechanics.surfaces import Cylinder, Ellipsoid, Fingertip, Sphere, Surface
 from qproll.task.schema import TaskConfig
 
-__all__ = ["GraspSensing", "SensedGrasp", "environment_from_task", "surface_from_task"]
+__all__ = ["GraspSensing", "SensedGrasp", "TickInputs", "environment_from_task", "surface_from_task"]
 
 
 def surface_from_task(task: TaskConfig) -> Surface:
@@ -50,6 +53,36 @@ def surface_from_task(task: TaskConfig) -> Surface:
 def environment_from_task(task: TaskConfig) -> EnvironmentJoint:
     env = task.object.environment
     return EnvironmentJoint(env.type, np.array(env.axis), np.array(env.point_m), env.pitch_m_per_rad)
+
+
+@dataclass
+class TickInputs:
+    """The raw quantities of one tick, where sensing and the hand kinematics write them.
+
+    Attributes:
+        T_wa: anchor poses (n, 4, 4) and J: stacked spatial anchor Jacobians (6n, n_q), by forward
+            kinematics at the measured joint angles.
+        T_af: fingertip poses in the anchor frames (n, 4, 4), nu: contact directions ν in {f} (n, 3),
+            F_a: contact wrenches F^a in {a} (n, 6) [N·m, N], from the latest usable tactile frames.
+        T_wo: object pose (4, 4), from the latest usable vision frame.
+
+    The QP controller makes these arrays views of its parameter vector (:meth:`QPProblem.tick_inputs
+    <qproll.control.qp.problem.QPProblem.tick_inputs>`), so the compiled assembly reads them where sensing
+    wrote them, with nothing copied per tick.
+    """
+
+    T_wa: np.ndarray
+    J: np.ndarray
+    T_af: np.ndarray
+    nu: np.ndarray
+    F_a: np.ndarray
+    T_wo: np.ndarray
+
+    @classmethod
+    def zeros(cls, n: int, nq: int) -> TickInputs:
+        """Inputs of their own (not views of anything) for n fingers and n_q joints."""
+        eye = np.tile(np.eye(4), (n, 1, 1))
+        return cls(eye, np.zeros((6 * n, nq)), eye.copy(), np.zeros((n, 3)), np.zeros((n, 6)), np.eye(4))
 
 
 @dataclass
@@ -76,16 +109,17 @@ MAX_SANE_WRENCH = 1e3
 
 
 class GraspSensing:
-    """Keeps the last usable reading of each sensor; per tick, the current raw grasp quantities.
+    """Keeps the last usable reading of each sensor; per tick, fills :attr:`inputs`.
 
-    After :meth:`update` the buffers hold the tick's values (the kinematics is updated too):
-    :attr:`T_af`, :attr:`nu` (ν in {f}), :attr:`F_a` (F^a in {a}), :attr:`T_wo`; :meth:`derive` computes
-    :attr:`T_wf`, :attr:`p_w`, :attr:`n_w`, :attr:`F_w` from them. :meth:`grasp_state` builds the
-    :class:`~qproll.mechanics.grasp.GraspState` for the mechanics.
+    After :meth:`update` the :class:`TickInputs` hold the tick's values (the kinematics is updated into
+    them too); :attr:`T_af`, :attr:`nu`, :attr:`F_a` and :attr:`T_wo` are the same arrays. :meth:`derive`
+    computes :attr:`T_wf`, :attr:`p_w`, :attr:`n_w`, :attr:`F_w` from them; :meth:`grasp_state` builds the
+    :class:`~qproll.mechanics.grasp.GraspState` for the reference mechanics.
 
     Args:
         task: the task (object, fingers, stiffness, fingertips).
-        kinematics: the hand model, in the plant's joint order.
+        kinematics: the hand model, in the plant's joint order (its outputs go to ``inputs``).
+        inputs: where the tick's raw quantities go (default: arrays of its own).
         max_tactile_age_s: how long a finger may go without a usable tactile frame [s].
         max_pose_age_s: how long the object pose stays fresh for feedback [s].
     """
@@ -94,6 +128,7 @@ class GraspSensing:
         self,
         task: TaskConfig,
         kinematics: HandKinematics,
+        inputs: TickInputs | None = None,
         max_tactile_age_s: float = 0.05,
         max_pose_age_s: float = 0.2,
     ):
@@ -115,10 +150,14 @@ class GraspSensing:
         self.max_tactile_age_s = max_tactile_age_s
         self.max_pose_age_s = max_pose_age_s
         n = self.n
-        self.T_af = np.tile(np.eye(4), (n, 1, 1))
-        self.nu = np.zeros((n, 3))
-        self.F_a = np.zeros((n, 6))
-        self.T_wo = np.eye(4)
+        self.inputs = TickInputs.zeros(n, kinematics.nq) if inputs is None else inputs
+        kinematics.bind(self.inputs.T_wa, self.inputs.J)
+        self.T_af, self.nu, self.F_a, self.T_wo = (
+            self.inputs.T_af,
+            self.inputs.nu,
+            self.inputs.F_a,
+            self.inputs.T_wo,
+        )
         self.T_wf = np.tile(np.eye(4), (n, 1, 1))
         self.p_w = np.zeros((n, 3))
         self.n_w = np.zeros((n, 3))
@@ -126,14 +165,6 @@ class GraspSensing:
         self._t_tactile = np.full(n, -math.inf)
         self._seq_tactile = [None] * n
         self._t_pose = -math.inf
-
-    def bind(self, T_af: np.ndarray, nu: np.ndarray, F_a: np.ndarray, T_wo: np.ndarray) -> None:
-        """Keep the readings in the caller's arrays from now on (e.g. views of a parameter vector)."""
-        for mine, theirs in ((self.T_af, T_af), (self.nu, nu), (self.F_a, F_a), (self.T_wo, T_wo)):
-            if mine.shape != theirs.shape:
-                raise InvalidInputError(f"bind: shape {theirs.shape}, expected {mine.shape}")
-            theirs[...] = mine
-        self.T_af, self.nu, self.F_a, self.T_wo = T_af, nu, F_a, T_wo
 
     def reset(self) -> None:
         self._t_tactile[:] = -math.inf

@@ -362,8 +362,8 @@ def feedforward(
 
     Args:
         Fdot_ext: Ḟ_ext for a free object, Ḟ_axis with an environment joint (default 0).
-        system: the rate system at the state if already built (e.g. by
-            :class:`qproll.mechanics_fast.RateSystemBuilder`); then ``state`` and ``exact`` are unused.
+        system: the rate system at the state if already built (:func:`assemble`); then ``state`` and
+            ``exact`` are unused.
     """
     if system is None:
         if state is None:

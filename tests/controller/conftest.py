@@ -51,14 +51,29 @@ class Tick:
         self.obs = obs
         sensed = controller.sensing.update(obs)
         assert sensed.ok, sensed.hold_reasons
-        self.state = controller.sensing.grasp_state()
-        self.terms = rates.finger_terms(self.state)
-        self.system = rates.assemble(self.state, terms=self.terms)
-        controller._fill_params(self.terms, 0.0, True)
+        set_reference(controller, obs.t)
+        self.state, self.terms, self.system = reference_physics(controller)
         self.P = controller.problem.P
 
     def assemble(self):
         return self.c.problem.assemble(self.system, self.c.kin.q, self.c.dq_cmd)
+
+
+def set_reference(c, t_obs: float, pose_fresh: bool = True, age_s: float = 0.0) -> None:
+    """The controller's reference phase at observation time ``t_obs``, with the vision pose ``age_s`` old."""
+    r = c.reference.sample(t_obs, pose_fresh)
+    c.problem.set_reference(r.T_des, r.V_ff, r.kp, age_s, c._V_pred, r.Fdot_des)
+
+
+def reference_physics(c):
+    """(state, terms, system) of the reference mechanics at the sensed grasp, with P's physics fields and
+    V_o* filled from them (what the slow path does)."""
+    state = c.sensing.grasp_state()
+    terms = rates.finger_terms(state)
+    system = rates.assemble(state, terms=terms)
+    c.problem.set_physics(terms, c.sensing.T_wf, c.sensing.surface)
+    c.problem.P.V_des[:] = c.problem.desired_twist()
+    return state, terms, system
 
 
 def make_controller(task, names, **kw) -> QPController:

@@ -46,7 +46,7 @@ def _plateau(task, names, seed: int, n_frames: int) -> float:
     obs = plant.reset(seed=seed)
     q0 = plant.truth().env_q[0]
     c = QPController(task, HandKinematics.from_task(task, joint_names=names))
-    c.anchor = PoseAnchor(n_frames)
+    c.reference.anchor = PoseAnchor(n_frames)
     c.reset(obs)
     errs = []
     for k in range(400):

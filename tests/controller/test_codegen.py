@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from qproll._codegen_cache import find_compiler
-from qproll.mechanics import lie, rates
+from qproll.mechanics import lie
+
+from .conftest import reference_physics, set_reference
 
 pytestmark = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
 
@@ -59,18 +61,13 @@ def test_compiled_and_numpy_assembly_agree_on_random_states(compiled_controller,
         obs = _random_observation(obs0, rng)
         assert c.sensing.update(obs).ok
         c._V_pred[:] = rng.normal(scale=0.3, size=6)
-        c._t_now = obs.t + rng.uniform(0.0, 0.05)
-        t = rng.uniform(0.0, 7.0)
+        set_reference(c, c.t0 + rng.uniform(0.0, 7.0), age_s=rng.uniform(0.0, 0.05))
         c.dq_cmd[:] = rng.normal(scale=0.1, size=c.sizes.nq)
         # reference: mechanics + numpy assembly
-        state = c.sensing.grasp_state()
-        terms = rates.finger_terms(state)
-        system = rates.assemble(state, terms=terms)
-        c._fill_params(terms, t, True)
+        _, _, system = reference_physics(c)
         ref = prob.assemble(system, c.kin.q, c.dq_cmd, reference=True).copy()
         M_ref, m0_ref, V_ref = P.Mmap.copy(), P.m0.copy(), P.V_des.copy()
         # compiled, from the raw fields only
-        c._fill_raw(t, True)
         out = prob.assemble(None, c.kin.q, c.dq_cmd)
         for k in ("H", "g", "C", "l", "u", "lb", "ub"):
             worst[k] = max(worst.get(k, 0.0), _rel(getattr(ref, k), getattr(out, k)))
@@ -89,7 +86,7 @@ def test_controller_runs_the_compiled_path(compiled_controller, cylinder_start):
     c.reset(obs)
     cmd = c.step(obs)
     assert c.last_info.status.value == "optimal" and c.last_info.formulation == "condensed"
-    assert "physics" not in c.last_info.phases_s  # the mechanics were not called
+    assert "physics" not in c.last_info.phases_s  # the reference mechanics were not called
     assert np.all(np.isfinite(cmd.q_des))
 
 

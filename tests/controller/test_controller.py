@@ -8,6 +8,7 @@ import copy
 import numpy as np
 import pytest
 
+from qproll._codegen_cache import find_compiler
 from qproll.control.controller import FeedforwardController, QPController, make_controller
 from qproll.control.kinematics import HandKinematics
 from qproll.control.plant import CommandMode
@@ -121,7 +122,7 @@ def test_stale_vision_turns_pose_feedback_off(cylinder_start, new_controller):
         r.t_capture = obs.t
     c.step(obs)
     assert "pose feedback off" in " ".join(c.last_info.notes)
-    _, V_ff = c.motion.sample(obs.t - c.t0)
+    _, V_ff = c.reference.motion.sample(obs.t - c.t0)
     np.testing.assert_allclose(c.last_info.V_o_des, V_ff, atol=0)
 
 
@@ -140,7 +141,7 @@ def test_feedforward_baseline_is_the_min_norm_inversion(cylinder_start):
         r.t_capture = obs2.t
     cmd = ff.step(obs2)
     state = ff.sensing.grasp_state()
-    _, V_ff = ff.motion.sample(1.0)
+    _, V_ff = ff.reference.motion.sample(1.0)
     dq = rates.feedforward(state, V_ff, kin.J)
     np.testing.assert_allclose(cmd.dq_des, np.clip(dq, -ff.v_max, ff.v_max), atol=1e-12)
     fb = FeedforwardController(
@@ -157,10 +158,12 @@ def test_feedforward_baseline_is_the_min_norm_inversion(cylinder_start):
     fc = FeedforwardController(
         t2, HandKinematics.from_task(task, joint_names=names), feedback=False, assembly="auto"
     )
-    if fc.problem.assembler is not fc.problem.reference_assembler:
-        fc.reset(obs)
-        cmd_c = fc.step(obs2)
-        np.testing.assert_allclose(cmd_c.dq_des, cmd.dq_des, atol=1e-10)
+    if find_compiler() is None:
+        pytest.skip("no C compiler: the compiled path of the baseline is not built")
+    assert fc.problem.compiled
+    fc.reset(obs)
+    cmd_c = fc.step(obs2)
+    np.testing.assert_allclose(cmd_c.dq_des, cmd.dq_des, atol=1e-10)
 
 
 def test_record_qp_writes_a_solver_benchmark_set(cylinder_start, new_controller, tmp_path):
@@ -199,7 +202,7 @@ def test_closed_loop_tracks_the_spin_on_the_plant(cylinder_start):
         plant.write(c.step(obs))
         plant.step(dt)
         assert c.last_info.status is QPStatus.OPTIMAL, c.last_info
-        T_des, _ = c.motion.sample(plant.time - c.t0)
+        T_des, _ = c.reference.motion.sample(plant.time - c.t0)
         errs.append(abs(np.arctan2(T_des[1, 0], T_des[0, 0]) - plant.truth().env_q[0]))
     plant.close()
     assert np.arctan2(T_des[1, 0], T_des[0, 0]) > 0.05  # it did move

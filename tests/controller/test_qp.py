@@ -10,6 +10,8 @@ from qproll.control.qp.solvers import make_backend
 from qproll.control.qp.tasks import W_CENTRING, W_GRIP, W_JOINT, W_WRENCH
 from qproll.mechanics.rates import feedforward, forward_rates
 
+from .conftest import reference_physics, set_reference
+
 SPIN = np.array([0.0, 0.0, 0.8, 0.0, 0.0, 0.0])  # 0.8 rad/s about the support axis (world z, through 0)
 
 
@@ -94,8 +96,8 @@ def test_daqp_is_exact_on_the_full_form(cylinder_start, new_controller):
         assert c.last_info.formulation == "full" and c.last_info.status is QPStatus.OPTIMAL
         assert c.last_info.solver == "daqp"
         ref.sensing.update(obs)
-        terms, system = ref.rate_system()
-        ref._fill_params(terms, obs.t - c.t0, True)
+        set_reference(ref, obs.t)
+        _, _, system = reference_physics(ref)
         dq = cond.solve(ref.problem.assemble(system, ref.kin.q, c.dq_cmd, reference=True)).x[:nq]
         r = full.solve(ref.problem.assemble_full(system))
         assert r.status is QPStatus.OPTIMAL

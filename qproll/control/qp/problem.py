@@ -1,15 +1,27 @@
-"""The per-task QP: tasks, limits, parameters, the preallocated hard/elastic/full problems.
+"""The per-task QP: tasks, limits, parameters, the preallocated hard/elastic/full problems, and the choice
+of formulation at each tick.
 
-:class:`QPProblem` is built once per task. Each tick the caller fills :attr:`QPProblem.P` (the
-parameter views) and calls :meth:`QPProblem.assemble` with the mechanics' rate system; the hard condensed
-QP (decision variable θ̇) is then in :attr:`QPProblem.hard`, its elastic twin is filled on demand, and the
-full formulation (decision variable x with E1–E6 as equalities) is available for reference and for
-near-singular grasps.
+:class:`QPProblem` is built once per task. Each tick the caller's sensing has filled the raw readings
+(:meth:`QPProblem.tick_inputs`, views of :attr:`QPProblem.P`) and the caller sets the reference inputs
+(:meth:`QPProblem.set_reference`); :meth:`QPProblem.assemble_tick` then gives the tick's QP:
+
+* **fast**: the compiled assembly computes the physics, the condensation map and the condensed QP from the
+  raw fields in one call;
+* **slow**: where the compiled assembly is not available or not trusted at this tick (a non-finite or
+  near-singular object matrix), the caller's reference mechanics
+  (:func:`qproll.mechanics.rates.finger_terms` + :func:`~qproll.mechanics.rates.assemble`) fill P's physics
+  fields and the numpy assembly builds the condensed QP — or, where Ω_f&o is near-singular (or the full
+  form is asked for), the full formulation (decision variable x with E1–E6 as equalities).
+
+The hard condensed QP (decision variable θ̇) is in :attr:`QPProblem.hard`, its elastic twin is filled on
+demand (:attr:`QPProblem.elastic`), the full form is :attr:`QPProblem.full_qp`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -26,9 +38,43 @@ from qproll.control.qp.limits import (
 )
 from qproll.control.qp.params import ParamLayout, Sizes
 from qproll.control.qp.tasks import Task, default_tasks
-from qproll.mechanics.rates import RateSystem
+from qproll.control.sensing import TickInputs
+from qproll.mechanics import lie
+from qproll.mechanics.contact import tangent_basis
+from qproll.mechanics.rates import FingerTerms, RateSystem
+from qproll.mechanics.surfaces import Surface
 
-__all__ = ["QPProblem"]
+__all__ = ["FORMULATIONS", "NEAR_SINGULAR_REL", "SIGMA_EVERY", "QPProblem", "TickQP"]
+
+FORMULATIONS = ("condensed", "full")
+# Ω_f&o counts as near-singular for the condensed form below this σ_min/σ_max; the full form is used.
+NEAR_SINGULAR_REL = 1e-9
+# σ_min of the condensed object matrix is evaluated every SIGMA_EVERY ticks on the compiled path (an SVD
+# is a tenth of the tick; exact singularity is caught every tick by the non-finite check)
+SIGMA_EVERY = 8
+
+
+@dataclass
+class TickQP:
+    """The QP of one tick, as :meth:`QPProblem.assemble_tick` chose it.
+
+    Attributes:
+        qp: the hard QP (:attr:`QPProblem.hard`, decision variable θ̇; or :attr:`QPProblem.full_qp`, x).
+        formulation: "condensed" or "full".
+        path: "compiled" (the fast path) or "reference" (the reference mechanics and the numpy assembly).
+        sigma_min: σ_min of the object matrix (the compiled path's L, or Ω_f&o), the latest evaluated.
+        note: why the slow path ran at this tick, if it was not asked for ("" otherwise).
+    """
+
+    qp: QPData
+    formulation: str
+    path: str
+    sigma_min: float
+    note: str = ""
+
+    @property
+    def full(self) -> bool:
+        return self.formulation == "full"
 
 
 class NumpyAssembler:
@@ -72,7 +118,11 @@ class QPProblem:
         dt: float,
         tasks: list[Task] | None = None,
         limits: list[Limit] | None = None,
+        formulation: str = "condensed",
     ):
+        if formulation not in FORMULATIONS:
+            raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
+        self.formulation = formulation
         self.sizes = sizes
         self.finger_names = list(finger_names)
         self.param_layout = ParamLayout(sizes)
@@ -114,7 +164,128 @@ class QPProblem:
         self.acceleration_ok = True
         self.last_qp: QPData = self.hard  # the QP solved at the last tick (hard, elastic or full)
         self.x_prev = np.full(nq, np.nan)  # its solution's joint rates (NaN until a tick succeeded)
+        self.V_des = np.zeros(6)  # the desired object twist V_o* of the last tick [rad/s, m/s]
         self._last_compiled = False
+        self._ticks = 0
+        self._sigma, self._near_singular = math.nan, False
+
+    # -- per tick -----------------------------------------------------------------------------------
+    def tick_inputs(self) -> TickInputs:
+        """The raw readings' fields of P as a :class:`~qproll.control.sensing.TickInputs` (views): sensing
+        that writes there feeds the compiled assembly with nothing copied."""
+        P = self.P
+        return TickInputs(T_wa=P.T_wa, J=P.J, T_af=P.T_af, nu=P.nu, F_a=P.F_a, T_wo=P.T_wo)
+
+    def set_reference(
+        self,
+        T_des: np.ndarray,
+        V_ff: np.ndarray,
+        kp: float,
+        pose_age_s: float,
+        V_pred: np.ndarray,
+        Fdot_des: float,
+    ) -> None:
+        """The tick's reference inputs: desired pose and feedforward twist, pose gain [1/s], age of the
+        vision pose [s], the object twist predicted at the last tick (to carry the pose over its age), and
+        the desired rate of the along-axis wrench on the environment [N/s]. V_o* follows from them
+        (:meth:`desired_twist`, or inside the compiled assembly)."""
+        P = self.P
+        P.T_des[:] = T_des
+        P.V_ff[:] = V_ff
+        P.kp[0] = kp
+        P.pose_age[0] = pose_age_s
+        P.V_pred[:] = V_pred
+        P.Fdot_des[0] = Fdot_des
+        P.Fdot_axis[:] = 0.0
+
+    def desired_twist(self) -> np.ndarray:
+        """V_o* = V_ff + k_p log(T_des T̂_wo⁻¹)^∨, T̂_wo = exp([V_pred] age) T_wo, from P's reference inputs
+        (numpy; the compiled assembly evaluates the same formula) [rad/s, m/s]. Written to :attr:`V_des`."""
+        P = self.P
+        self.V_des[:] = P.V_ff
+        if P.kp[0] > 0.0:
+            T_wo = lie.exp_se3(P.V_pred * P.pose_age[0]) @ P.T_wo
+            self.V_des += P.kp[0] * lie.log_se3(P.T_des @ lie.inv_pose(T_wo))
+        return self.V_des
+
+    def set_surface_fields(self, surface: Surface, p_w: np.ndarray) -> None:
+        """S_o, g and R_wo∇g at the contact points ``p_w`` (n×3) [m], for a surface the compiled assembly
+        does not evaluate itself (``sizes.surface == "given"``)."""
+        P = self.P
+        R_o, t_o = P.T_wo[:3, :3], P.T_wo[:3, 3]
+        for i in range(self.sizes.n):
+            q_o = R_o.T @ (p_w[i] - t_o)
+            P.S_o[i] = R_o @ surface.shape_operator(q_o) @ R_o.T
+            g, grad = surface.usable_margin(q_o)
+            P.g_surf[i] = g
+            P.gradg_w[i] = R_o @ grad
+
+    def set_physics(self, terms: Sequence[FingerTerms], T_wf: np.ndarray, surface: Surface) -> None:
+        """P's physics fields from the reference mechanics' per-finger terms at this tick (the slow path);
+        ``T_wf`` (n×4×4) are the fingertip poses."""
+        P = self.P
+        R_o, t_o = P.T_wo[:3, :3], P.T_wo[:3, 3]
+        for i, ft in enumerate(terms):
+            P.K[i], P.W[i], P.C[i], P.S_o[i] = ft.K, ft.W, ft.C, ft.S_o
+            P.p[i], P.nrm[i], P.f[i] = ft.p, ft.n, ft.f
+            P.R_f[i] = T_wf[i, :3, :3]
+            P.B[i] = tangent_basis(ft.n)
+            # J_l⁻¹(X) Ad_{T_f0w} = K_spr⁻¹ Ad_{T_f0w}⁻ᵀ K_w (K_w = Ad_{T_f0w}ᵀ K_spr J_l⁻¹ Ad_{T_f0w})
+            P.JinvAd[i] = np.linalg.solve(P.K_spr[i], np.linalg.solve(ft.Ad_f0w.T, ft.K))
+            P.X[i] = ft.X
+            g, grad = surface.usable_margin(R_o.T @ (ft.p - t_o))
+            P.g_surf[i] = g
+            P.gradg_w[i] = R_o @ grad
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the compiled assembly is in use (else every tick takes the reference path)."""
+        return self.assembler is not self.reference_assembler
+
+    def assemble_tick(
+        self, q: np.ndarray, dq_prev: np.ndarray, reference_rates: Callable[[], RateSystem]
+    ) -> TickQP:
+        """The QP of this tick (module docstring), after sensing and :meth:`set_reference`.
+
+        Args:
+            q, dq_prev: measured joint positions and the previous commanded rates [rad, rad/s].
+            reference_rates: called only on the slow path: fills P's physics fields from the reference
+                mechanics at the sensed grasp and returns the rate system.
+
+        Raises:
+            QprollError, numpy.linalg.LinAlgError, ValueError: from ``reference_rates`` (the grasp model
+                failed).
+        """
+        self._ticks += 1
+        note = ""
+        if self.compiled and self.formulation == "condensed":
+            hard = self.assemble(None, q, dq_prev)
+            self.V_des[:] = self.assembler.V_des
+            L = self.assembler.L
+            # a singular or non-finite physics solve shows in L and, through M, in H and g
+            ok = math.isfinite(L.sum() + hard.H.sum() + hard.g.sum())
+            if ok and (self._ticks - 1) % SIGMA_EVERY == 0:
+                sv = np.linalg.svd(L, compute_uv=False)
+                self._sigma = float(sv[-1])
+                self._near_singular = bool(sv[-1] < NEAR_SINGULAR_REL * sv[0])
+            if ok and not self._near_singular:
+                return TickQP(hard, "condensed", "compiled", self._sigma)
+            note = "near-singular grasp: reference mechanics and the full QP"
+        system = reference_rates()
+        self.desired_twist()
+        self.P.V_des[:] = self.V_des
+        sv = np.linalg.svd(system.Omega_fo, compute_uv=False)
+        sigma = float(sv[-1])
+        full = self.formulation == "full" or sv[-1] < NEAR_SINGULAR_REL * sv[0]
+        if not full:
+            try:
+                hard = self.assemble(system, q, dq_prev, reference=True)
+            except np.linalg.LinAlgError:
+                full = True
+        if full:
+            self.joint_bounds(q, dq_prev)
+            return TickQP(self.assemble_full(system), "full", "reference", sigma, note)
+        return TickQP(hard, "condensed", "reference", sigma, note)
 
     def set_joint_limits(self, q_min: np.ndarray, q_max: np.ndarray) -> None:
         """Change the joint position limits [rad] (both assemblies)."""
@@ -145,12 +316,20 @@ class QPProblem:
         if asm.computes_physics:
             self.acceleration_ok = asm.conflicts[0] == 0.0
         else:
-            lim = (self.joint_position, self.joint_velocity, self.joint_acceleration)
-            self.acceleration_ok = box_bounds(*lim, q, dq_prev, self.hard.lb, self.hard.ub)
+            self.joint_bounds(q, dq_prev)
         return self.hard
 
+    def joint_bounds(self, q: np.ndarray, dq_prev: np.ndarray) -> None:
+        """Bounds on θ̇ from the joint position, velocity and acceleration limits into ``hard.lb/ub``
+        (numpy; the compiled assembly computes the same bounds itself)."""
+        self.P.q[:] = q
+        self.P.dq_prev[:] = dq_prev
+        lim = (self.joint_position, self.joint_velocity, self.joint_acceleration)
+        self.acceleration_ok = box_bounds(*lim, q, dq_prev, self.hard.lb, self.hard.ub)
+
     def assemble_full(self, system: RateSystem) -> QPData:
-        """The full formulation at this tick (call after :meth:`assemble`, whose joint bounds it reuses)."""
+        """The full formulation at this tick (after :meth:`joint_bounds` or :meth:`assemble`, whose joint
+        bounds it takes)."""
         q = self.full_qp
         assembly.full(self.P, system, self.tasks, self.limits, q)
         q.lb[:] = -np.inf
