@@ -52,10 +52,6 @@ class Layout:
         """Slice of inequality block ``name``."""
         return self._slices(self.ineq_rows)[name]
 
-    def ineq_row_names(self) -> list[str]:
-        """One name per inequality row, ``block[k]``."""
-        return [f"{name}[{k}]" for name, a, b in self.ineq_rows for k in range(b - a)]
-
     def to_dict(self) -> dict[str, np.ndarray]:
         """An npz-compatible description: names and (start, stop) pairs per kind."""
         out: dict[str, np.ndarray] = {}

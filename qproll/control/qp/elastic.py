@@ -55,10 +55,6 @@ class ElasticProblem:
         q.l[nh : nh + ns] = -np.inf
         q.u[nh + ns :] = np.inf
 
-    @property
-    def n_soft(self) -> int:
-        return len(self.soft)
-
     def fill(self, hard: QPData) -> QPData:
         """Copy the current hard QP into the elastic one and return it."""
         q, n, nh, ns = self.qp, self.n, len(self.hard_rows), len(self.soft)

@@ -73,6 +73,18 @@ class Limit(ABC):
         )
 
 
+class PerFingerLimit(Limit):
+    """A limit of one row per finger, named ``name[finger]``."""
+
+    @property
+    def n_rows(self):
+        return self.sizes.n
+
+    @property
+    def row_names(self):
+        return [f"{self.name}[{f}]" for f in self.finger_names]
+
+
 class FrictionPyramidLimit(Limit):
     """I1: inscribed m-facet pyramid, shrunk to μ_c = (1 − margin) μ cos(π/m), as a barrier on the margin
     h = μ_c λ_N − d_j·f (module docstring):
@@ -117,18 +129,10 @@ class FrictionPyramidLimit(Limit):
         return G, l, u
 
 
-class NormalForceLimit(Limit):
+class NormalForceLimit(PerFingerLimit):
     """I2: f_min ≤ λ_N + Δt λ̇_N ≤ f_max [N], as barriers on λ_N − f_min and f_max − λ_N."""
 
     name, soft = "normal_force", True
-
-    @property
-    def n_rows(self):
-        return self.sizes.n
-
-    @property
-    def row_names(self):
-        return [f"normal_force[{f}]" for f in self.finger_names]
 
     def rows(self, P):
         G, l, u = self._empty(P)
@@ -142,19 +146,11 @@ class NormalForceLimit(Limit):
         return G, l, u
 
 
-class SensingCapLimit(Limit):
+class SensingCapLimit(PerFingerLimit):
     """I4: the contact stays on the sensed cap, a_f·ν + (Δt/r) a_fᵀ R_fᵀ C ω_rel ≥ cos(γ_max − margin)
     (as a barrier on a_f·ν − cos(γ_max − margin))."""
 
     name, soft = "sensing_cap", True
-
-    @property
-    def n_rows(self):
-        return self.sizes.n
-
-    @property
-    def row_names(self):
-        return [f"sensing_cap[{f}]" for f in self.finger_names]
 
     def rows(self, P):
         G, l, u = self._empty(P)
@@ -167,19 +163,11 @@ class SensingCapLimit(Limit):
         return G, l, u
 
 
-class ObjectSurfaceLimit(Limit):
+class ObjectSurfaceLimit(PerFingerLimit):
     """I5: the contact stays on the usable object surface, g + Δt ∇g·(R_oᵀ C ω_rel) ≥ 0 [m] (as a barrier
     on g)."""
 
     name, soft = "object_surface", True
-
-    @property
-    def n_rows(self):
-        return self.sizes.n
-
-    @property
-    def row_names(self):
-        return [f"object_surface[{f}]" for f in self.finger_names]
 
     def rows(self, P):
         G, l, u = self._empty(P)

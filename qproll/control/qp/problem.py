@@ -61,14 +61,12 @@ class TickQP:
     Attributes:
         qp: the hard QP (:attr:`QPProblem.hard`, decision variable θ̇; or :attr:`QPProblem.full_qp`, x).
         formulation: "condensed" or "full".
-        path: "compiled" (the fast path) or "reference" (the reference mechanics and the numpy assembly).
         sigma_min: σ_min of the object matrix (the compiled path's L, or Ω_f&o), the latest evaluated.
         note: why the slow path ran at this tick, if it was not asked for ("" otherwise).
     """
 
     qp: QPData
     formulation: str
-    path: str
     sigma_min: float
     note: str = ""
 
@@ -269,7 +267,7 @@ class QPProblem:
                 self._sigma = float(sv[-1])
                 self._near_singular = bool(sv[-1] < NEAR_SINGULAR_REL * sv[0])
             if ok and not self._near_singular:
-                return TickQP(hard, "condensed", "compiled", self._sigma)
+                return TickQP(hard, "condensed", self._sigma)
             note = "near-singular grasp: reference mechanics and the full QP"
         system = reference_rates()
         self.desired_twist()
@@ -284,8 +282,8 @@ class QPProblem:
                 full = True
         if full:
             self.joint_bounds(q, dq_prev)
-            return TickQP(self.assemble_full(system), "full", "reference", sigma, note)
-        return TickQP(hard, "condensed", "reference", sigma, note)
+            return TickQP(self.assemble_full(system), "full", sigma, note)
+        return TickQP(hard, "condensed", sigma, note)
 
     def set_joint_limits(self, q_min: np.ndarray, q_max: np.ndarray) -> None:
         """Change the joint position limits [rad] (both assemblies)."""
