@@ -208,24 +208,24 @@ def _add_object(spec: mujoco.MjSpec, task: TaskConfig, solref: list[float]) -> N
             rgba=[0.3, 0.35, 0.4, 1.0],
         )
         return
+
+    def add_joint(name: str, kind: mujoco.mjtJoint, resisted: bool) -> None:
+        """One object joint on the environment's axis; ``resisted``: with its friction and damping."""
+        body.add_joint(
+            name=name,
+            type=kind,
+            axis=axis_b,
+            pos=pos_b,
+            frictionloss=env.friction_loss if resisted else 0.0,
+            damping=env.damping if resisted else 0.0,
+        )
+
+    # A screw has one degree of freedom (the thread below couples its slide to its hinge): its friction
+    # and damping act on the hinge only.
     if env.type in ("hinge", "screw"):
-        body.add_joint(
-            name="object_hinge",
-            type=J.mjJNT_HINGE,
-            axis=axis_b,
-            pos=pos_b,
-            frictionloss=env.friction_loss,
-            damping=env.damping,
-        )
+        add_joint("object_hinge", J.mjJNT_HINGE, resisted=True)
     if env.type in ("prismatic", "screw"):
-        body.add_joint(
-            name="object_slide",
-            type=J.mjJNT_SLIDE,
-            axis=axis_b,
-            pos=pos_b,
-            frictionloss=env.friction_loss if env.type == "prismatic" else 0.0,
-            damping=env.damping if env.type == "prismatic" else 0.0,
-        )
+        add_joint("object_slide", J.mjJNT_SLIDE, resisted=env.type == "prismatic")
     if env.type == "screw":
         # hinge = slide / pitch. This orientation of the coupling is the stiff one (stack-notes).
         spec.add_equality(

@@ -437,6 +437,28 @@ class SimPlant:
         R0, p0 = T_wf0[:, :3, :3], T_wf0[:, :3, 3]
         f_w = np.einsum("nij,nj->ni", R0, F_f0[:, 3:])
         F_flex_w = np.concatenate([np.einsum("nij,nj->ni", R0, F_f0[:, :3]) + _cross(p0, f_w), f_w], axis=1)
+        return SimTruth(
+            t=float(s.time),
+            T_wo=T_wo,
+            V_wo=V,
+            env_q=self._env_q(s),
+            q=s.qpos[idx.hand_qpos_adr].copy(),
+            dq=s.qvel[idx.hand_dof_adr].copy(),
+            T_wa=T_wa,
+            T_wf=T_wf,
+            T_af=T_af,
+            F_flex_w=F_flex_w,
+            F_flex_f0=F_f0,
+            slip_m=self.slip_m,
+            **self._contact_truth(s, T_wa, T_wf),
+        )
+
+    def _contact_truth(self, s: mujoco.MjData, T_wa: np.ndarray, T_wf: np.ndarray) -> dict[str, np.ndarray]:
+        """The contact fields of :class:`SimTruth` from the contact list of ``s`` (after ``mj_forward``),
+        given the anchor and fingertip poses (n×4×4): per finger the contact wrench summed over its
+        dome–object contacts, and the point, normal, ν_f and penetration of the deepest one."""
+        m, idx = self.model, self.index
+        n = idx.n_fingers
         point = np.full((n, 3), np.nan)
         normal = np.full((n, 3), np.nan)
         nu = np.full((n, 3), np.nan)
@@ -463,6 +485,7 @@ class SimPlant:
                 out = -frame[0] if obj_is_g2 else frame[0]  # the object's outward normal
                 point[i], normal[i] = pos[c], out
                 nu[i] = T_wf[i, :3, :3].T @ (-out)
+        R_wa, p_wa = T_wa[:, :3, :3], T_wa[:, :3, 3]
         # {w} → {a}: f_a = Rᵀ f, m_a = Rᵀ (m − p × f)
         F_con_a = np.concatenate(
             [
@@ -471,27 +494,15 @@ class SimPlant:
             ],
             axis=1,
         )
-        return SimTruth(
-            t=float(s.time),
-            T_wo=T_wo,
-            V_wo=V,
-            env_q=self._env_q(s),
-            q=s.qpos[idx.hand_qpos_adr].copy(),
-            dq=s.qvel[idx.hand_dof_adr].copy(),
-            T_wa=T_wa,
-            T_wf=T_wf,
-            T_af=T_af,
-            F_flex_w=F_flex_w,
-            F_flex_f0=F_f0,
-            in_contact=present,
-            contact_point_w=point,
-            contact_normal_w=normal,
-            nu_f=nu,
-            F_con_w=F_con_w,
-            F_con_a=F_con_a,
-            penetration_m=pen,
-            slip_m=self.slip_m,
-        )
+        return {
+            "in_contact": present,
+            "contact_point_w": point,
+            "contact_normal_w": normal,
+            "nu_f": nu,
+            "F_con_w": F_con_w,
+            "F_con_a": F_con_a,
+            "penetration_m": pen,
+        }
 
     def _env_q(self, d: mujoco.MjData) -> np.ndarray:
         a = self.index.object_qpos_adr
