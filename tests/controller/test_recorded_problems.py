@@ -1,5 +1,6 @@
-"""Every available solver reaches the same solution, within its tolerance, on QPs recorded from closed-loop
-runs of the cylinder task (a normal run and an aggressive one with many rows active)."""
+"""Every solver qproll knows (one not installed skips) reaches the same solution, within its tolerance, on
+QPs recorded from closed-loop runs of the cylinder task (a normal run and an aggressive one with many rows
+active)."""
 
 from __future__ import annotations
 
@@ -9,9 +10,12 @@ import pytest
 from qproll.control.controller import QPController
 from qproll.control.kinematics import HandKinematics
 from qproll.control.qp.data import QPData, QPStatus
-from qproll.control.qp.solvers import available_solvers, make_backend
+from qproll.control.qp.solvers import make_backend
+from qproll.task.feasibility import solver_installed
 
-SOLVERS = available_solvers()
+from ..optional import QPROLL_SOLVERS, solver_cases
+
+SOLVERS = solver_cases(QPROLL_SOLVERS, solver_installed)
 # Joint-rate agreement with the reference [rad/s]. The joint-rate regulariser ρ = 1e-5 leaves H with
 # eigenvalues ~1e-5, so a solver stopping at a KKT residual ε is off by up to ~ε/ρ along those directions.
 # Measured worst cases on this set at ε = 1e-9: daqp 5e-14, quadprog 8e-12, proxqp 6e-5 (native) /
@@ -28,10 +32,14 @@ def recorded(cylinder_start, tmp_path_factory):
     from sim.plant import SimPlant
 
     task0, _, _ = cylinder_start
-    fast = task0.model_copy(deep=True)
+    # The recorded run must not depend on the machine's load: with the task's 2 ms a solve can hit the
+    # time limit, and the hard QP of such a tick is recorded as if it had been solved.
+    normal = task0.model_copy(deep=True)
+    normal.controller.solver.time_limit_s = 1.0
+    fast = normal.model_copy(deep=True)
     fast.motion.waypoints[1].t_s = 0.1  # 0.35 rad in 0.1 s: acceleration limits active
     problems, active = [], 0
-    for task in (task0, fast):
+    for task in (normal, fast):
         plant = SimPlant(task)
         obs = plant.reset()
         c = QPController(task, HandKinematics.from_task(task, joint_names=plant.joint_names))
@@ -53,6 +61,7 @@ def recorded(cylinder_start, tmp_path_factory):
             if problems[-1][1] != "optimal":
                 continue
             x = d["x"][k]
+            assert np.isfinite(x).all(), f"tick {k} is recorded optimal without a solution"
             Cx = qp.C @ x
             active += int(np.sum(np.isclose(Cx, qp.u, atol=1e-9)) + np.sum(np.isclose(Cx, qp.l, atol=1e-9)))
             active += int(np.sum(np.isclose(x, qp.ub, atol=1e-12)) + np.sum(np.isclose(x, qp.lb, atol=1e-12)))

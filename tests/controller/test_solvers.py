@@ -6,9 +6,12 @@ import numpy as np
 import pytest
 
 from qproll.control.qp.data import QPData, QPStatus
-from qproll.control.qp.solvers import available_solvers, make_backend
+from qproll.control.qp.solvers import make_backend
+from qproll.task.feasibility import solver_installed
 
-SOLVERS = available_solvers()
+from ..optional import QPROLL_NATIVE_SOLVERS, QPROLL_SOLVERS, solver_cases
+
+SOLVERS = solver_cases(QPROLL_SOLVERS, solver_installed)
 # Solver-specific accuracy on these small, well-conditioned problems (ADMM is looser).
 TOL = {"osqp": 1e-4, "qpsolvers:osqp": 1e-4, "proxqp": 1e-5, "qpsolvers:proxqp": 1e-5}
 TOL |= {"qpsolvers:clarabel": 1e-5, "qpsolvers:piqp": 1e-5}
@@ -65,23 +68,27 @@ def test_backend_matches_reference_over_a_sequence(name, rng):
 
 @pytest.mark.parametrize("name", SOLVERS)
 def test_infeasible_is_reported(name, rng):
+    """Two rows that contradict each other: the status says infeasible. The native proxsuite backend
+    instead stops at its iteration cap: its infeasibility thresholds are set to 1e-12, since the defaults
+    flag feasible per-tick QPs."""
     qp = random_qp(rng, n_in=4)
     qp.C[1] = qp.C[0]
     qp.l[0], qp.u[0] = 1.0, 2.0
     qp.l[1], qp.u[1] = -2.0, -1.0
     r = make_backend(name, time_limit_s=1.0).solve(qp)
-    assert r.status in (QPStatus.INFEASIBLE, QPStatus.SOLVER_ERROR, QPStatus.TIME_LIMIT)
-    assert r.status is not QPStatus.OPTIMAL
+    assert r.status is (QPStatus.TIME_LIMIT if name == "proxqp" else QPStatus.INFEASIBLE), r.message
 
 
-@pytest.mark.parametrize("name", ["daqp", "proxqp", "osqp"])
-def test_non_finite_data_is_a_solver_error(name, rng):
+@pytest.mark.parametrize("name", solver_cases(QPROLL_NATIVE_SOLVERS, solver_installed))
+def test_non_finite_data_is_no_solution(name, rng):
+    """A NaN in the data of a working backend gives a failed status, neither a solution nor an exception:
+    daqp returns a non-finite point (a solver error), proxsuite and OSQP run to their iteration caps."""
     backend = make_backend(name, time_limit_s=1.0)
     qp = random_qp(rng)
     assert backend.solve(qp).status is QPStatus.OPTIMAL
     qp.g[0] = np.nan
     r = backend.solve(qp)
-    assert r.status is not QPStatus.OPTIMAL
+    assert r.status is (QPStatus.SOLVER_ERROR if name == "daqp" else QPStatus.TIME_LIMIT), r.message
 
 
 def test_to_qpsolvers_round_trip(rng):
