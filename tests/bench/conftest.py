@@ -7,6 +7,9 @@ import pytest
 from qproll.apps.bench_solvers.qpset import QPSet
 from qproll.apps.bench_solvers.synthetic import synthetic_sequence
 
+# seq3's ticks the benchmark judges (1–19: tick 0 is the untimed setup), of which tick 10 is infeasible
+SEQ3_FEASIBLE_TICKS, SEQ3_INFEASIBLE_TICKS = 18, 1
+
 
 @pytest.fixture(scope="session")
 def seq3() -> QPSet:

@@ -14,10 +14,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from qproll.apps.bench_solvers.backends import available, make_backend
+from qproll.apps.bench_solvers.backends import CASADI_PLUGINS, DIRECT, QPSOLVERS, available, make_backend
 from qproll.apps.bench_solvers.reference import RefStatus, reference_solutions
 from qproll.apps.bench_solvers.runner import run_benchmark
 from qproll.apps.bench_solvers.settings import LEVELS
+
+from ..optional import solver_cases
+from .conftest import SEQ3_FEASIBLE_TICKS, SEQ3_INFEASIBLE_TICKS
 
 # qpsolvers warns at each dense→sparse conversion, failed solve and osqp call; none is a result
 pytestmark = pytest.mark.filterwarnings(
@@ -27,13 +30,14 @@ pytestmark = pytest.mark.filterwarnings(
     "ignore:The default value of raise_error",
 )
 
-PATHS = [
-    p
-    for p in available()
-    if p in ("daqp", "proxqp", "osqp", "piqp", "clarabel")
-    or p.startswith("qpsolvers:")
-    or p in ("casadi:qrqp", "casadi:daqp")
+# Every path the benchmark knows but casadi's HPIPM and HiGHS, which meet ε = 1e-6 on few of these ticks
+# or none (14 and 0 of 36): the checks would have little or nothing to judge.
+LABELS = [
+    *DIRECT,
+    *(f"qpsolvers:{s}" for s in QPSOLVERS),
+    *(f"casadi:{p}" for p in CASADI_PLUGINS if p not in ("hpipm", "highs")),
 ]
+PATHS = solver_cases(LABELS, set(available()).__contains__)
 TRUSTED_ON_INFEASIBLE = ("daqp", "proxqp", "piqp", "clarabel", "qpsolvers:quadprog", "qpsolvers:daqp")
 
 
@@ -61,20 +65,26 @@ def test_multipliers_match_reference(label, seq4, refs):
 @pytest.mark.parametrize("label", PATHS)
 def test_reported_successes_are_right(label, seq3):
     rows = run_benchmark([seq3], [label], ["cold", "warm"], [LEVELS["mid"]], repeats=1)
-    assert rows, f"{label} produced no rows"
-    for r in rows:
-        if r.success and r.ref_status == "optimal":
-            assert r.joint_rate_error <= 1e-2, (
-                f"{label} {r.mode} tick {r.tick}: θ̇ off by {r.joint_rate_error}"
-            )
-            assert max(r.primal_residual, r.dual_residual, r.duality_gap) <= r.eps
-        if r.ref_status == "infeasible" and label in TRUSTED_ON_INFEASIBLE and r.mode == "cold":
-            assert not r.found, f"{label} reported a solution of an infeasible tick"
+    feasible = [r for r in rows if r.ref_status == "optimal"]
+    infeasible = [r for r in rows if r.ref_status == "infeasible"]
+    assert (len(feasible), len(infeasible)) == (
+        2 * SEQ3_FEASIBLE_TICKS,
+        2 * SEQ3_INFEASIBLE_TICKS,
+    )  # two modes
+    successes = [r for r in feasible if r.success]
+    # measured: every path succeeds on all 36, native proxqp on 34
+    assert len(successes) >= 0.9 * len(feasible), f"{label}: {len(successes)} successes of {len(feasible)}"
+    for r in successes:
+        assert r.joint_rate_error <= 1e-2, f"{label} {r.mode} tick {r.tick}: θ̇ off by {r.joint_rate_error}"
+        assert max(r.primal_residual, r.dual_residual, r.duality_gap) <= r.eps
+    if label in TRUSTED_ON_INFEASIBLE:
+        (cold,) = [r for r in infeasible if r.mode == "cold"]
+        assert not cold.found, f"{label} reported a solution of an infeasible tick"
 
 
 def test_fixed_mode_is_judged_on_frozen_matrices(seq3):
     rows = run_benchmark([seq3], ["daqp"], ["fixed"], [LEVELS["high"]], repeats=1)
     feasible = [r for r in rows if r.ref_status == "optimal"]
-    assert len(feasible) >= 17
+    assert len(feasible) == SEQ3_FEASIBLE_TICKS
     # daqp is exact on these problems: every feasible tick of the frozen twin is a success, to 1e-9
     assert all(r.success and r.joint_rate_error <= 1e-9 for r in feasible)

@@ -1,4 +1,5 @@
-"""The tick profile on the real controller and plant: phases are non-negative and add up to the tick."""
+"""The tick profile on the real controller and plant: every phase is measured on every tick and none is
+negative (a nested timed call counted in its outer phase as well would drive "other" below zero)."""
 
 from __future__ import annotations
 
@@ -13,14 +14,14 @@ pytestmark = pytest.mark.slow
 
 @pytest.mark.parametrize("kind", ["qp", "feedforward"])
 def test_phases_partition_the_tick(kind):
-    p = profile_tick(PROBLEMS / "cylinder_spin.yaml", ticks=30, warmup=60, kind=kind)
-    assert set(p.phases_us) <= set(PHASES)
-    total = sum(p.phases_us.values())
-    # read + step + write is exactly the sum of the phases (each counts its own time only); the clock
-    # reads between phases cost well under a microsecond each
-    np.testing.assert_allclose(total, p.tick_us, atol=1.0)
-    inner = {k: v for k, v in p.phases_us.items() if k not in ("other",)}
-    assert all(np.all(v >= 0.0) for v in inner.values())
+    ticks = 30
+    p = profile_tick(PROBLEMS / "cylinder_spin.yaml", ticks=ticks, warmup=60, kind=kind)
+    # the baseline has no QP workspace to update
+    assert set(p.phases_us) == set(PHASES) - ({"solver update"} if kind == "feedforward" else set())
+    for phase, v in p.phases_us.items():
+        assert v.shape == (ticks,), phase
+        assert v.min() >= 0.0, f"{phase}: {v.min()} µs"
+    assert p.tick_us.shape == p.step_us.shape == (ticks,)
     assert np.median(p.phases_us["solve"]) > 0.0  # the QP solve, or the baseline's Ω inversion
     if kind == "qp":
         assert np.median(p.phases_us["solver update"]) > 0.0

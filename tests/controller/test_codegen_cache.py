@@ -13,7 +13,7 @@ import pytest
 
 from qproll import _codegen_cache as cc
 
-pytestmark = pytest.mark.skipif(cc.find_compiler() is None, reason="no C compiler")
+from ..optional import needs_compiler
 
 
 def _fn(name: str = "cache_probe", scale: float = 2.0) -> ca.Function:
@@ -21,6 +21,7 @@ def _fn(name: str = "cache_probe", scale: float = 2.0) -> ca.Function:
     return ca.Function(name, [x], [scale * ca.sin(x)])
 
 
+@needs_compiler
 def test_qproll_cache_overrides_the_location(monkeypatch, tmp_path):
     monkeypatch.setenv("QPROLL_CACHE", str(tmp_path / "root"))
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
@@ -32,6 +33,7 @@ def test_qproll_cache_overrides_the_location(monkeypatch, tmp_path):
     assert float(ca.external("cache_probe", str(path))(0.5)[0]) == pytest.approx(2.0 * 0.479425538604203)
 
 
+@needs_compiler
 def test_a_keyed_build_generates_only_on_a_miss(monkeypatch, tmp_path):
     monkeypatch.setenv("QPROLL_CACHE", str(tmp_path))
     built: list[float] = []
@@ -48,10 +50,11 @@ def test_a_keyed_build_generates_only_on_a_miss(monkeypatch, tmp_path):
     p3, _ = cc.compile_or_reason(build(3.0), "cache_probe", key="scale=3")
     assert built == [2.0, 3.0], (n1, n2)
     assert p1 == p2 and n2.startswith("cached") and p3 != p1
-    with pytest.raises(ValueError):
-        cc.compile_or_reason(build(2.0))  # a callable needs a key and a name
+    with pytest.raises(ValueError, match="needs a key and a name"):
+        cc.compile_or_reason(build(2.0))
 
 
+@needs_compiler
 def test_concurrent_first_uses_build_once(tmp_path):
     """Three processes ask for the same library in an empty cache: exactly one compiles it."""
     code = (
@@ -79,6 +82,7 @@ def test_no_compiler_says_so_and_writes_nothing(monkeypatch, tmp_path):
     assert not (tmp_path / "codegen").exists()
 
 
+@needs_compiler
 def test_a_bound_buffer_evaluates_in_place_and_checks_its_arrays(monkeypatch, tmp_path):
     monkeypatch.setenv("QPROLL_CACHE", str(tmp_path))
     fn, note = cc.load_compiled(_fn("bind_probe", 3.0))
@@ -89,9 +93,9 @@ def test_a_bound_buffer_evaluates_in_place_and_checks_its_arrays(monkeypatch, tm
         x[:] = v  # the bound input is read at each call, the output written in place
         evaluate()
         assert np.array_equal(y, 3.0 * np.sin(np.array(v)))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="C-contiguous float64 of its size"):
         cc.bind_buffer(fn, [np.zeros(3)], [y])  # wrong size
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="C-contiguous float64 of its size"):
         cc.bind_buffer(fn, [np.zeros(4)[::2]], [y])  # not contiguous: a copy would be bound
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="takes 1 inputs and 1 outputs"):
         cc.bind_buffer(fn, [x], [])  # an output missing

@@ -16,10 +16,16 @@ from sim.flexure import flexure_terms
 from sim.flexure_plugin import load_flexure_plugin, plugin_state
 from sim.plant import SimPlant
 
+from ..optional import needs_compiler
+
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 
-available, why = load_flexure_plugin()
-pytestmark = pytest.mark.skipif(not available, reason=f"flexure plugin not built: {why}")
+
+@pytest.fixture
+def plugin():
+    """The plugin, registered (with a C compiler: a failed build or load is a failure that shows why)."""
+    available, why = load_flexure_plugin()
+    assert available, f"the flexure plugin did not build or load, with a C compiler present: {why}"
 
 
 def _coupled_task():
@@ -33,8 +39,9 @@ def _coupled_task():
     return task
 
 
+@needs_compiler
 @pytest.mark.parametrize("scale", [1e-9, 0.05, 0.5])
-def test_plugin_force_is_the_reference_law(scale):
+def test_plugin_force_is_the_reference_law(scale, plugin):
     """At random flexure deflections, what the plugin adds to qfrc_passive is J_qᵀ(−K log T_f0f) of each
     finger's own K (sim.flexure.flexure_terms, the reference)."""
     task = _coupled_task()
@@ -65,8 +72,9 @@ def _rolled(plant: SimPlant, seconds: float = 0.5) -> SimPlant:
     return plant
 
 
+@needs_compiler
 @pytest.mark.parametrize("task_file", ["cylinder_spin.yaml", "screw.yaml", "free_cylinder_4f.yaml"])
-def test_plant_steps_the_same_with_the_plugin_and_from_python(task_file):
+def test_plant_steps_the_same_with_the_plugin_and_from_python(task_file, plugin):
     """0.5 s of scripted rolling with sensors: state, slip integral, delivered readings and the truth agree
     between the plugin and the Python path. The laws differ by rounding only (the two libraries are
     compiled separately, ~1e-16); the iterative contact solver, stopping at its tolerance, lets that grow
@@ -89,7 +97,8 @@ def test_plant_steps_the_same_with_the_plugin_and_from_python(task_file):
     assert np.allclose(ta.slip_m, sa)
 
 
-def test_contact_state_is_that_of_the_contact_list():
+@needs_compiler
+def test_contact_state_is_that_of_the_contact_list(plugin):
     """The plugin's per-step contact state (present, deepest normal) gives the same ν_f and flags as
     scanning MuJoCo's contact list after the step, on a rolling grasp and after lifting one finger off."""
     plant = _rolled(SimPlant(load_task(PROBLEMS / "cylinder_spin.yaml"), flexure_backend="plugin"), 0.2)
@@ -107,7 +116,8 @@ def test_contact_state_is_that_of_the_contact_list():
         assert np.allclose(np.linalg.norm(nu, axis=1), 1.0, rtol=0, atol=1e-14)
 
 
-def test_slip_state_follows_copy_and_reset():
+@needs_compiler
+def test_slip_state_follows_copy_and_reset(plugin):
     """The slip integral is plugin state: mj_copyData carries it, mj_resetData zeroes it, and plant.reset
     restarts it (it then holds the settling's slip, the same as a fresh plant's)."""
     task = load_task(PROBLEMS / "cylinder_spin.yaml")

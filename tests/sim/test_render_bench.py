@@ -9,6 +9,8 @@ import pytest
 from qproll.task.loading import load_task
 from sim.bench import bench_sim, stiffness_is_stable
 
+from ..optional import needs_compiler
+
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 
 
@@ -28,19 +30,23 @@ def test_offscreen_png(tmp_path):
     assert img[..., :3].std() > 0.01  # not a blank frame
 
 
+@pytest.mark.parametrize("backend", [pytest.param("plugin", marks=needs_compiler), "numpy"])
 @pytest.mark.parametrize("sensors", [False, True])
-def test_bench_reports_a_real_time_factor(sensors):
-    r = bench_sim(load_task(PROBLEMS / "cylinder_spin.yaml"), seconds=0.2, sensors=sensors, windows=4)
+def test_bench_reports_a_real_time_factor(sensors, backend):
+    """The figures' bookkeeping, and the physics-alone reference of each path: with the plugin the run
+    replayed by mujoco.rollout (same inputs, so exactly the same final state), on the Python path bare
+    steps with the law and no replay."""
+    task = load_task(PROBLEMS / "cylinder_spin.yaml")
+    r = bench_sim(task, seconds=0.2, sensors=sensors, windows=4, flexure_backend=backend)
+    assert r["flexure_backend"] == backend
     assert r["simulated_s"] == pytest.approx(0.2, abs=1e-9)
     w = r["real_time_factor_windows"]
     assert len(w) == 4 and r["real_time_factor"] == pytest.approx(np.median(w))
     assert r["real_time_factor_best"] == max(w)
     # the windows partition the run: their wall times add up to the total
     assert sum(0.05 / x for x in w) == pytest.approx(r["wall_s"], rel=1e-9)
-    assert np.isfinite(r["us_per_bare_mj_step"]) and r["warnings"] == {}
-    if r["flexure_backend"] == "plugin":
-        # the physics-alone reference replays exactly this run (mujoco.rollout, same inputs)
-        assert r["bare_replay_error"] == 0.0
+    assert np.isfinite(r["us_per_bare_mj_step"]) and r["us_per_bare_mj_step"] > 0.0 and r["warnings"] == {}
+    assert r["bare_replay_error"] == (0.0 if backend == "plugin" else None)
 
 
 def test_stability_probe_separates_stable_from_unstable(tmp_path, monkeypatch):

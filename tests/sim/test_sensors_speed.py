@@ -20,6 +20,8 @@ from qproll.mechanics.flexure import deflection
 from qproll.task.schema import TactileSensorConfig, VisionSensorConfig
 from sim.sensors import SensorSuite, TactileSensor, VisionSensor, _perturb_direction
 
+from ..optional import needs_compiler
+
 EPS = 1e-9  # the sensors' tolerance on the frame grid and on delivery
 
 
@@ -143,13 +145,16 @@ def _query_times(rng: np.random.Generator, j: int, t: float) -> list[float]:
         ({"latency_s": 0.025}, None, 0.04),
     ],
 )
-@pytest.mark.parametrize("formation", ["numpy", "compiled"])
+@pytest.mark.parametrize("formation", ["numpy", pytest.param("compiled", marks=needs_compiler)])
 def test_tactile_readings_equal_the_uncached_reference(cfg, stale_after_s, dt, formation):
+    """Both formations against the reference: numpy bit for bit, the compiled one to rounding. Without
+    noise there is nothing to form (the true state passes through), whichever formation is asked for."""
     rng = np.random.default_rng(1)
     c = TactileSensorConfig(**cfg)
     s = TactileSensor(
         c, 2, K, T_AF0, 0.0127, np.random.default_rng(5), stale_after_s, phase_s=0.003, formation=formation
     )
+    assert s.formation_mode == (formation if c.noise else "numpy")
     exact = s.formation_mode == "numpy"
     ref = _ReferenceTactile(c, 5, s.stale_after_s)
     vc = VisionSensorConfig(**{k: cfg[k] for k in ("noise", "latency_s", "rate_hz") if k in cfg})
@@ -250,8 +255,11 @@ def test_stale_flips_at_its_limit_both_ways():
         assert readings[flip].seq == fresh.seq and readings[flip].t_capture == t_cap
         back = sensor.latest(t_cap + limit - 1e-6)
         assert not back.stale and back.seq == fresh.seq
-        if sensor is s:  # the frame's arrays are shared, not formed again
+        # the frame's arrays are shared, not formed again
+        if sensor is s:
             assert back.F_con_a is fresh.F_con_a
+        else:
+            assert np.shares_memory(back.T_wo, fresh.T_wo)
 
 
 def test_overwriting_the_remembered_frame_is_noticed():

@@ -22,6 +22,7 @@ from sim.validate import _rate_profile, _slope, _twist_slope, check_model
 
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 GOAL = 0.10
+MOTIONS = {"roll_f0", "roll_f1", "roll_f2", "rotate_all"}  # the motions checked on every scene (at least)
 
 
 def test_twist_fit_is_exact_for_a_constant_twist():
@@ -50,8 +51,7 @@ def test_plant_follows_the_rate_equations(problem):
     report = check_model(load_task(PROBLEMS / f"{problem}.yaml"))
     json.dumps(report)  # the report is plain data
     assert {"object_twist_rel_error", "contact_wrench_rate_rel_error", "motions"} <= report.keys()
-    names = [m["name"] for m in report["motions"]]
-    assert {"roll_f0", "roll_f1", "roll_f2", "rotate_all"} <= set(names)
+    assert {m["name"] for m in report["motions"]} >= MOTIONS
     hold = report["hold_object_twist"]
     for m in report["motions"]:
         # Each motion moves the object well above the drift with the anchors held (so the ratio means
@@ -90,4 +90,5 @@ def test_check_fails_for_a_wrong_flexure_stiffness():
     report = check_model(task, plant_factory=lambda _: SimPlant(stiff, sensors=False))
     assert report["object_twist_rel_error"] <= GOAL
     assert report["contact_wrench_rate_rel_error"] > 3 * GOAL
+    assert {m["name"] for m in report["motions"]} >= MOTIONS
     assert all(math.isfinite(m["sigma_min"]) and m["sigma_min"] > 0 for m in report["motions"])
