@@ -99,7 +99,9 @@ def test_anchors_for_grip_is_an_equilibrium(name):
     assert state.contact_moment_residuals().max() < 1e-14
     assert np.abs(state.gaps()).max() < 1e-15
     if state.env.k < 6:
-        assert np.allclose(state.env.S.T @ (state.F_ext), 0, atol=1e-12) or "F_axis" in grasp_case(name)[1]
+        # along the joint the environment carries exactly the requested axis wrench (none for the screw)
+        F_axis = grasp_case(name)[1].get("F_axis", np.zeros(6))
+        assert np.allclose(state.env.S.T @ state.F_ext, state.env.S.T @ F_axis, rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("name,mode", [(c, "nu") for c in CASES[1:3]] + [(c, "reference") for c in CASES])
