@@ -19,6 +19,8 @@ from sim.flexure import (
     flexure_terms,
 )
 
+from ..optional import needs_compiler
+
 PROBLEMS = Path(__file__).resolve().parents[2] / "problems"
 
 # A full SPD stiffness with rotation–translation coupling [N·m/rad, N/rad; N/rad, N/m].
@@ -52,6 +54,7 @@ def test_full_K_is_positive_definite():
     assert np.linalg.eigvalsh(K_FULL).min() > 0.0
 
 
+@needs_compiler
 @pytest.mark.parametrize("scale", [1e-9, 0.05, 0.5, 1.2])
 def test_backends_match_the_reference(scale):
     rng = np.random.default_rng(3)
@@ -90,6 +93,7 @@ def test_chart_round_trip():
     assert np.allclose(flexure_coordinates(flexure_pose(q)), q, atol=1e-15)
 
 
+@needs_compiler
 def test_finite_deflection_wrench_equals_the_controller_law():
     """At 0.1 rad and 2 mm of deflection, the generalised force the plant applies is J_qᵀ of exactly
     qproll.mechanics.flexure.spring_wrench: mapped back through MuJoCo's own tip Jacobian, the wrenches agree."""
@@ -141,6 +145,7 @@ def _fixed_anchor_model(task):
     return m
 
 
+@needs_compiler
 def test_static_stiffness_matches_K():
     """Apply six known wrenches to a fingertip (anchor fixed, contacts and gravity off), let it settle,
     and invert the compliance: K_measured = F X⁻¹ agrees with the configured full 6×6 K to 1e-6."""
@@ -205,6 +210,7 @@ def test_damping_realises_D(coupled):
         assert np.abs(d.qfrc_damper[s]).max() > 1e-3
 
 
+@needs_compiler
 def test_plant_runs_the_same_with_either_backend():
     """The numpy fallback inside the plant: 0.2 s of the settled cylinder grasp ends in the same state as
     with the compiled law (1e-9 m or rad; the two differ by rounding only)."""
