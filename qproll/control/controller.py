@@ -377,10 +377,13 @@ class QPController(_ControllerBase):
             info.notes = (*info.notes, "acceleration limit gave way to a position/velocity limit")
         res, solved_qp = self._solve(tick, info)
         info.phases_s["solve"] = time.perf_counter() - t_asm
+        x = res.x
+        solved = res.status is QPStatus.OPTIMAL and math.isfinite(x.sum())
+        if not solved:
+            info.status = QPStatus.SAFE_HOLD  # recorded as what the tick did
         if self._recorder is not None:
             self._recorder.add(None if tick.full else tick.qp, res, info)
-        x = res.x
-        if res.status is not QPStatus.OPTIMAL or not math.isfinite(x.sum()):
+        if not solved:
             why = f"QP {res.status.value}" + (f" ({res.message})" if res.message else "")
             if res.status is QPStatus.INFEASIBLE:
                 why += "; the elastic QP failed too"
@@ -509,7 +512,8 @@ class _QPRecorder:
             return  # full-form ticks are not part of the condensed benchmark set
         d = qp.arrays()
         nq = self.problem.sizes.nq
-        x = res.x[:nq].copy() if res.status is QPStatus.OPTIMAL else np.full(nq, np.nan)
+        solved = info.status in (QPStatus.OPTIMAL, QPStatus.RELAXED)
+        x = res.x[:nq].copy() if solved else np.full(nq, np.nan)
         d["x"] = x
         d["x_prev"] = self._x_prev.copy()
         d["status"] = np.array(info.status.value)
