@@ -16,10 +16,11 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from qproll.control.kinematics import HandKinematics
 from qproll.control.plant import Command
+from qproll.task.initial_grasp import solve_grasp_ik
 from qproll.task.schema import StiffnessConfig, TaskConfig
 from sim.flexure import make_flexure_backend
-from sim.grasp_init import solve_grasp_ik
 from sim.plant import SimPlant
 
 __all__ = [
@@ -69,6 +70,7 @@ class RollingScript:
         self.angles = np.linspace(-amplitude_rad, amplitude_rad, n_grid)
         self.table = np.zeros((n_grid, len(q0)))
         mid = n_grid // 2
+        kin = HandKinematics.from_task(plant.task, joint_names=plant.joint_names)
         q = q0.copy()
         # solve outward from α = 0 so each solve starts next to its neighbour
         for order in (range(mid, n_grid), range(mid, -1, -1)):
@@ -76,7 +78,7 @@ class RollingScript:
             for k in order:
                 R = _rotation(axis, self.angles[k])
                 c = (rest - point) @ R.T + point + pitch * self.angles[k] * axis
-                q = solve_grasp_ik(m, d, idx, c, normals @ R.T, q)
+                q = solve_grasp_ik(kin, c, normals @ R.T, q)
                 self.table[k] = q
         self.amplitude_rad = amplitude_rad
         self.period_s = period_s

@@ -35,11 +35,11 @@ import mujoco
 import numpy as np
 
 from qproll.control.plant import Command
-from qproll.control.sensing import surface_from_task
 from qproll.mechanics.grasp import EnvironmentJoint, GraspState, grasp_from_poses
 from qproll.mechanics.lie import inv_pose, log_se3
 from qproll.mechanics.rates import forward_rates
 from qproll.mechanics.surfaces import Fingertip
+from qproll.task.model import surface_from_task
 from qproll.task.schema import TaskConfig
 from sim.plant import SimPlant, SimTruth
 

@@ -27,29 +27,12 @@ import numpy as np
 from qproll.control.kinematics import HandKinematics
 from qproll.control.plant import Observation
 from qproll.mechanics.errors import InvalidInputError
-from qproll.mechanics.grasp import GRAVITY_W, EnvironmentJoint, FingerState, GraspState
-from qproll.mechanics.surfaces import Cylinder, Ellipsoid, Fingertip, Sphere, Surface
+from qproll.mechanics.grasp import GRAVITY_W, FingerState, GraspState
+from qproll.mechanics.surfaces import Fingertip
+from qproll.task.model import environment_from_task, surface_from_task
 from qproll.task.schema import TaskConfig
 
-__all__ = ["GraspSensing", "SensedGrasp", "environment_from_task", "surface_from_task"]
-
-
-def surface_from_task(task: TaskConfig) -> Surface:
-    """The object's surface in {o}; a cylinder's usable band becomes its I5 margin."""
-    sh = task.object.shape
-    if sh.type == "cylinder":
-        band = sh.usable_half_length_m if sh.usable_half_length_m is not None else sh.half_length_m
-        return Cylinder(sh.radius_m, -band, band)
-    if sh.type == "sphere":
-        return Sphere(sh.radius_m)
-    if sh.type == "ellipsoid":
-        return Ellipsoid(np.array(sh.semi_axes_m))
-    raise InvalidInputError(f"the controller has no surface model for object shape {sh.type!r}")
-
-
-def environment_from_task(task: TaskConfig) -> EnvironmentJoint:
-    env = task.object.environment
-    return EnvironmentJoint(env.type, np.array(env.axis), np.array(env.point_m), env.pitch_m_per_rad)
+__all__ = ["GraspSensing", "SensedGrasp"]
 
 
 @dataclass

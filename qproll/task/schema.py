@@ -601,8 +601,23 @@ class TaskConfig(Strict):
                     problems.append(
                         ((*loc, "height_m"), f"outside the cylinder's usable band |z| ≤ {band} m", c.height_m)
                     )
-            elif c.direction is None:
-                problems.append((loc, f"a contact on a {shape.type} needs a direction (unit vector)", None))
+                if c.direction is not None:
+                    problems.append(
+                        ((*loc, "direction"), "a contact on a cylinder is placed by azimuth_rad", c.direction)
+                    )
+            else:
+                if c.direction is None:
+                    problems.append(
+                        (loc, f"a contact on a {shape.type} needs a direction (unit vector)", None)
+                    )
+                if c.azimuth_rad is not None:
+                    problems.append(
+                        (
+                            (*loc, "azimuth_rad"),
+                            f"azimuth_rad is for cylinders; a contact on a {shape.type} is placed by direction",
+                            c.azimuth_rad,
+                        )
+                    )
         if self.initial_grasp.contacts is not None:
             missing = sorted(names - seen)
             if missing:

@@ -7,15 +7,12 @@ import copy
 import re
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
-from pydantic import TypeAdapter
 
 from qproll.cli import main
-from qproll.task.feasibility import check_initial_grasp, contact_target, object_sdf
+from qproll.task.feasibility import check_initial_grasp
 from qproll.task.loading import load_task
-from qproll.task.schema import GraspContactConfig, Shape
 
 REPO = Path(__file__).parents[2]
 SHIPPED = sorted((REPO / "problems").glob("*.yaml"))
@@ -93,6 +90,7 @@ BROKEN = [
     ("wrong joint count", _set("initial_grasp", {"joint_angles_rad": [0.0, 0.1]}), "initial_grasp.joint_angles_rad", "expected 9 angles"),
     ("bad hardware section", _set("plant.hardware", {"hand_prot": 47100}), "plant.hardware.hand_prot", "unknown key"),
     ("hardware limits reversed", _set("plant.hardware", {"hard_min_rad": [1.0], "hard_max_rad": [0.0]}), "plant.hardware", ""),
+    ("direction on a cylinder", _set("initial_grasp.contacts.0.direction", [1.0, 0.0, 0.0]), "initial_grasp.contacts[0].direction", "placed by azimuth_rad"),
 ]  # fmt: skip
 
 
@@ -168,31 +166,3 @@ def test_initial_grasp_given_as_joint_angles(tmp_path, capsys):
     beyond[2] = 9.0
     rc, err = validate(beyond)
     assert rc == 2 and "initial_grasp.joint_angles_rad[2]" in err and "outside its limits" in err
-
-
-@pytest.mark.parametrize(
-    "shape",
-    [
-        {"type": "cylinder", "radius_m": 0.03, "half_length_m": 0.04},
-        {"type": "sphere", "radius_m": 0.03},
-        {"type": "ellipsoid", "semi_axes_m": [0.05, 0.04, 0.03]},
-        {"type": "box", "half_sizes_m": [0.03, 0.02, 0.025], "edge_radius_m": 0.004},
-    ],
-    ids=lambda s: s["type"],
-)
-def test_contact_targets_lie_on_the_surface(shape):
-    """The initial-contact point is on the surface (signed distance 0) and its normal points outward."""
-    s = TypeAdapter(Shape).validate_python(shape)
-    rng = np.random.default_rng(7)
-    for _ in range(20):
-        d = rng.normal(size=3)
-        if shape["type"] == "box":  # a face centre region, away from the rounded edges
-            k = int(np.argmax(np.abs(d)))
-            d = np.eye(3)[k] * np.sign(d[k]) + 0.1 * rng.normal(size=3)
-        c = GraspContactConfig(
-            finger="f", azimuth_rad=float(rng.uniform(0, 6.3)), height_m=0.01, direction=list(d)
-        )
-        p, n = contact_target(s, c)
-        assert abs(object_sdf(s, p)) < 1e-9
-        assert abs(np.linalg.norm(n) - 1.0) < 1e-12
-        assert object_sdf(s, p + 1e-4 * n) == pytest.approx(1e-4, rel=1e-3)
