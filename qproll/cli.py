@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from qproll.mechanics.errors import QprollError
-from qproll.task.feasibility import check_initial_grasp, solver_installed
+from qproll.task import feasibility
+from qproll.task.feasibility import solver_installed
 from qproll.task.loading import dump_task, load_task
 from qproll.task.schema import ConfigError, TaskConfig
 
@@ -62,31 +63,12 @@ def _backend(module: str, attr: str, what: str) -> Any:
 
 
 def check_task(task: TaskConfig, kinematics: bool = True) -> None:
-    """Checks beyond the schema, raising :class:`ConfigError` located in the task file: the solver is
-    installed, the ``plant.hardware`` section is valid (``hardware.config.HardwareConfig``), and the hand
-    model loads and reaches the initial grasp (:func:`qproll.task.schema.check_initial_grasp`)."""
-    name = task.controller.solver.name
-    if not solver_installed(name):
-        raise task.error(("controller", "solver", "name"), f"QP solver {name!r} is not installed")
+    """:func:`qproll.task.feasibility.check_task`, with the hardware driver's schema
+    (``hardware.config.HardwareConfig``) for a ``plant.hardware`` section."""
+    hardware_schema = None
     if task.plant.kind == "hardware" or task.plant.hardware:
-        _check_hardware_section(task)
-    if kinematics:
-        check_initial_grasp(task)
-
-
-def _check_hardware_section(task: TaskConfig) -> None:
-    from pydantic import ValidationError
-
-    HardwareConfig = _backend("hardware.config", "HardwareConfig", "the plant.hardware section")
-    try:
-        HardwareConfig.model_validate(task.plant.hardware)
-    except ValidationError as e:
-        err = e.errors()[0]
-        loc = ("plant", "hardware", *err["loc"])
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key (not part of the hardware schema)"
-        raise task.error(loc, msg) from None
+        hardware_schema = _backend("hardware.config", "HardwareConfig", "the plant.hardware section")
+    feasibility.check_task(task, kinematics, hardware_schema)
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -99,12 +81,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
             print(str(e), file=sys.stderr)
             failed += 1
             continue
-        env = task.object.environment.type
-        print(
-            f"ok  {path}: task {task.name!r}, {len(task.hand.fingers)} fingers, {task.object.shape.type} on "
-            f"a {env} joint, {task.run_duration_s():g} s at {task.loop.rate_hz:g} Hz, "
-            f"controller {task.controller.kind} ({task.controller.solver.name})"
-        )
+        print(f"ok  {path}: {task.summary()}")
     return EXIT_INPUT if failed else EXIT_OK
 
 

@@ -26,15 +26,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from qproll.task.model import TIP_HINGE_ARMATURE
 from qproll.task.schema import TaskConfig
 
 __all__ = ["SceneIndex", "build_model", "build_spec", "object_inertia"]
 
 # Contact-solver settings shared by the dome and the object (docs/sim.md §Contacts).
 IMPRATIO = 1000.0
-# Rotor-like inertia added to the flexure hinges [kg·m²]: raises the tip's rotational inertia so the
-# (explicitly integrated) rotational flexure modes stay stable at a 1 ms step (docs/sim.md §Stability).
-TIP_HINGE_ARMATURE = 2e-6
 # Collision bits: hand and dome geoms (contype 2) touch only the object (conaffinity 2).
 _HAND_BIT, _OBJECT_BIT = 2, 1
 

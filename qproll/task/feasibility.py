@@ -1,5 +1,6 @@
-"""Checks of a task beyond its schema (``qproll validate``, ``qproll run``): the QP solver is installed, and
-the hand reaches the initial grasp the plant will place."""
+"""Checks of a task beyond its schema (``qproll validate``, ``qproll run``): the QP solver is installed, a
+section another schema owns is valid, the task is physically possible, and the hand reaches the initial
+grasp the plant will place."""
 
 from __future__ import annotations
 
@@ -7,14 +8,16 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+from pydantic import BaseModel, ValidationError
 
 from qproll.task.model import object_sdf
+from qproll.task.physical import check_physical
 from qproll.task.schema import TaskConfig
 
 if TYPE_CHECKING:
     from qproll.control.kinematics import HandKinematics
 
-__all__ = ["check_initial_grasp", "solver_installed"]
+__all__ = ["check_initial_grasp", "check_section", "check_task", "solver_installed"]
 
 # Python module of each solver qproll drives directly; any other name is looked up in qpsolvers.
 _SOLVER_MODULES = {
@@ -45,6 +48,40 @@ def solver_installed(name: str) -> bool:
     import qpsolvers
 
     return name in qpsolvers.available_solvers
+
+
+def check_section(task: TaskConfig, path: tuple[str, ...], schema: type[BaseModel], name: str) -> None:
+    """Validate the free-form section at key ``path`` (e.g. ``plant.hardware``) with ``schema``, the
+    model of the part that owns it (``name`` says which, in messages); raises :class:`ConfigError` at the
+    offending keys."""
+    data: object = task
+    for key in path:
+        data = getattr(data, key)
+    try:
+        schema.model_validate(data)
+    except ValidationError as e:
+        raise task.section_error(e, path, name) from None
+
+
+def check_task(
+    task: TaskConfig, kinematics: bool = True, hardware_schema: type[BaseModel] | None = None
+) -> None:
+    """Every check beyond the schema, raising :class:`ConfigError` located in the task file:
+
+    * the QP solver is installed;
+    * with ``hardware_schema`` (the hardware driver's own model, which qproll does not import), the
+      ``plant.hardware`` section is valid;
+    * the task is physically possible (:func:`qproll.task.physical.check_physical`);
+    * with ``kinematics``, the hand model loads and reaches the initial grasp (:func:`check_initial_grasp`).
+    """
+    name = task.controller.solver.name
+    if not solver_installed(name):
+        raise task.error(("controller", "solver", "name"), f"QP solver {name!r} is not installed")
+    if hardware_schema is not None:
+        check_section(task, ("plant", "hardware"), hardware_schema, "hardware")
+    check_physical(task)
+    if kinematics:
+        check_initial_grasp(task)
 
 
 def check_initial_grasp(task: TaskConfig) -> np.ndarray:

@@ -7,7 +7,7 @@ from pathlib import Path
 import yaml
 from pydantic import ValidationError
 
-from qproll.task.schema import ConfigError, TaskConfig, _locate, _path_str
+from qproll.task.schema import ConfigError, TaskConfig, _path_str, validation_problems
 
 
 def _line_index(node: yaml.Node, path: tuple = (), out: dict | None = None) -> dict:
@@ -63,18 +63,7 @@ def parse_task(text: str, file: str = "<string>", base_dir: Path | None = None) 
     try:
         task = TaskConfig.model_validate(data)
     except ValidationError as e:
-        problems = []
-        for err in e.errors():
-            loc = tuple(err["loc"])
-            msg = err["msg"].removeprefix("Value error, ")
-            if err["type"] == "extra_forbidden":
-                msg = "unknown key (not part of the task schema)"
-            elif err["type"] == "missing":
-                msg = "required key is missing (Field required)"
-            elif "input" in err and not isinstance(err["input"], dict):
-                msg = f"{msg} (got {err['input']!r})"
-            problems.append((_path_str(loc), _locate(lines, loc), msg))
-        raise ConfigError(file, problems) from None
+        raise ConfigError(file, validation_problems(e, lines)) from None
     task._base_dir = base_dir if base_dir is not None else Path()
     task._file = file
     task._lines = lines

@@ -19,6 +19,7 @@ from qproll.task.schema import (
     BoxShape,
     CylinderShape,
     EllipsoidShape,
+    FingertipConfig,
     GraspContactConfig,
     Shape,
     SphereShape,
@@ -26,13 +27,19 @@ from qproll.task.schema import (
 )
 
 __all__ = [
+    "TIP_HINGE_ARMATURE",
     "contact_target",
     "environment_from_task",
     "initial_contacts",
     "object_sdf",
     "surface_from_task",
+    "tip_inertia",
 ]
 
+# Rotor-like inertia on the flexure hinges [kg·m²], a reflected inertia of the dome–flexure assembly: it
+# raises the tip's rotational inertia so that the explicitly integrated rotational flexure modes stay
+# stable at a 1 ms step (docs/sim.md §Stability). The plant's model and the time-step check both use it.
+TIP_HINGE_ARMATURE = 2e-6
 # Bisection steps for a box contact: the bracket [0, ‖h‖] shrinks below 1e-18 m (rounding decides).
 _BISECTION_STEPS = 64
 
@@ -55,6 +62,14 @@ def environment_from_task(task: TaskConfig) -> EnvironmentJoint:
     """The object's environment joint (axis and point in {w} [m], screw pitch [m/rad])."""
     env = task.object.environment
     return EnvironmentJoint(env.type, np.array(env.axis), np.array(env.point_m), env.pitch_m_per_rad)
+
+
+def tip_inertia(fingertip: FingertipConfig) -> np.ndarray:
+    """The fingertip's inertia on its flexure coordinates, ordered like K (ω, v): a solid ball of the
+    dome's mass and radius about its centre plus :data:`TIP_HINGE_ARMATURE` for rotation, the mass for
+    translation [kg·m², kg]."""
+    m, r = fingertip.mass_kg, fingertip.radius_m
+    return np.array([0.4 * m * r * r + TIP_HINGE_ARMATURE] * 3 + [m] * 3)
 
 
 def object_sdf(shape: Shape, c_o: np.ndarray) -> float:

@@ -659,7 +659,26 @@ class TaskConfig(Strict):
     def error(self, path: tuple[str | int, ...], message: str) -> ConfigError:
         """A :class:`ConfigError` about key ``path`` (e.g. ``("initial_grasp", "contacts", 0)``) found
         after parsing, located in the task's file and line."""
-        return ConfigError(self._file, [(_path_str(path), _locate(self._lines, path), message)])
+        return self.errors([(path, message)])
+
+    def errors(self, problems: list[tuple[tuple[str | int, ...], str]]) -> ConfigError:
+        """One :class:`ConfigError` listing several (key path, message) problems found after parsing."""
+        return ConfigError(
+            self._file, [(_path_str(path), _locate(self._lines, path), msg) for path, msg in problems]
+        )
+
+    def section_error(self, e: ValidationError, path: tuple[str | int, ...], schema: str) -> ConfigError:
+        """A :class:`ConfigError` for the section at key ``path`` that another schema (named ``schema``,
+        e.g. the hardware driver's) rejected with ``e``."""
+        return ConfigError(self._file, validation_problems(e, self._lines, path, schema))
+
+    def summary(self) -> str:
+        """One line about the task: fingers, object and joint, duration, loop rate, controller."""
+        return (
+            f"task {self.name!r}, {len(self.hand.fingers)} fingers, {self.object.shape.type} on a "
+            f"{self.object.environment.type} joint, {self.run_duration_s():g} s at {self.loop.rate_hz:g} Hz, "
+            f"controller {self.controller.kind} ({self.controller.solver.name})"
+        )
 
 
 # --------------------------------------------------------------------------------------------------
@@ -678,6 +697,25 @@ class ConfigError(QprollError, ValueError):
             for path, line, msg in problems
         ]
         super().__init__("invalid task file\n" + "\n".join(lines))
+
+
+def validation_problems(
+    e: ValidationError, lines: dict, prefix: tuple = (), schema: str = "task"
+) -> list[tuple[str, int | None, str]]:
+    """The errors of a pydantic validation as :class:`ConfigError` problems (key path, line, message); the
+    validated data sits at key path ``prefix`` of the file and belongs to ``schema`` (named in messages)."""
+    problems = []
+    for err in e.errors():
+        loc = (*prefix, *err["loc"])
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = f"unknown key (not part of the {schema} schema)"
+        elif err["type"] == "missing":
+            msg = "required key is missing (Field required)"
+        elif "input" in err and not isinstance(err["input"], dict):
+            msg = f"{msg} (got {err['input']!r})"
+        problems.append((_path_str(loc), _locate(lines, loc), msg))
+    return problems
 
 
 def _locate(lines: dict, loc: tuple) -> int | None:

@@ -46,6 +46,28 @@ def _set(path: str, value):
 
 _DELETE = object()
 
+
+def _all(*mutations):
+    def mutate(d):
+        for m in mutations:
+            m(d)
+
+    return mutate
+
+
+# The first finger's flexure undamped with kr = 5 N·m/rad: its rotational mode (ω = √(kr/I), I = ball
+# 4.5e-7 + hinge armature 2e-6 kg·m²) is stable for steps up to 2/ω = 1.40 ms; 2 ms is one tick at 500 Hz.
+_UNSTABLE_STEP = _all(
+    _set(
+        "hand.fingers.0.flexure",
+        {
+            "damping_s": 0.0,
+            "stiffness": {"rotational_nm_per_rad": [5.0] * 3, "translational_n_per_m": [600.0] * 3},
+        },
+    ),
+    _set("plant.sim", {"timestep_s": 0.002, "contact_solref_s": 0.004}),
+)
+
 # (id, mutation, key path expected in the message, text expected in the message)
 BROKEN = [
     ("negative radius", _set("object.shape.radius_m", -0.03), "object.shape.radius_m", "greater than 0"),
@@ -91,6 +113,15 @@ BROKEN = [
     ("bad hardware section", _set("plant.hardware", {"hand_prot": 47100}), "plant.hardware.hand_prot", "unknown key"),
     ("hardware limits reversed", _set("plant.hardware", {"hard_min_rad": [1.0], "hard_max_rad": [0.0]}), "plant.hardware", ""),
     ("direction on a cylinder", _set("initial_grasp.contacts.0.direction", [1.0, 0.0, 0.0]), "initial_grasp.contacts[0].direction", "placed by azimuth_rad"),
+    # The physically impossible: each named at its key, with the limit it breaks.
+    ("grip above the force bounds", _set("initial_grasp.grip_force_n", 500.0), "initial_grasp.grip_force_n", "500 N is outside the controller's normal-force bounds [controller.normal_force.min_n, max_n] = [0.3, 8] N"),
+    ("grip below the force bounds", _set("initial_grasp.grip_force_n", 0.1), "initial_grasp.grip_force_n", "[0.3, 8] N"),
+    ("grip beyond the flexure", _set("initial_grasp.grip_force_n", 5.0), "initial_grasp.grip_force_n", "by up to 8.33 mm (for a contact on its sensing cap), beyond hand.fingers[0].flexure.max_translation_m = 6 mm: this flexure holds at most 3.6 N"),
+    ("grip beyond a soft flexure", _set("hand.fingers.0.flexure.max_translation_m", 0.002), "initial_grasp.grip_force_n", "hand.fingers[0].flexure.max_translation_m = 2 mm: this flexure holds at most 1.2 N"),
+    ("step longer than a tick", _set("plant.sim.timestep_s", 0.5), "plant.sim.timestep_s", "0.5 s is longer than the control period 1/loop.rate_hz = 2 ms"),
+    ("tick not a whole number of steps", _set("plant.sim.timestep_s", 0.0015), "plant.sim.timestep_s", "2 ms is not a whole number of 1.5 ms steps"),
+    ("step beyond the flexure's stable step", _UNSTABLE_STEP, "plant.sim.timestep_s", "0.002 s is beyond the largest stable step of the flexure of finger 'f0' under implicitfast, 1.4 ms"),
+    ("contact softer than asked", _set("plant.sim.contact_solref_s", 0.0015), "plant.sim.contact_solref_s", "0.0015 s is shorter than two time steps (2 × plant.sim.timestep_s = 0.002 s)"),
 ]  # fmt: skip
 
 
@@ -166,3 +197,39 @@ def test_initial_grasp_given_as_joint_angles(tmp_path, capsys):
     beyond[2] = 9.0
     rc, err = validate(beyond)
     assert rc == 2 and "initial_grasp.joint_angles_rad[2]" in err and "outside its limits" in err
+
+
+def test_impossible_grip_and_step_are_reported_together(tmp_path, capsys):
+    """The issue's two cases in one file: a 500 N grip on 600 N/m flexures and a 0.5 s step under a 500 Hz
+    loop; validation (without the hand model, even) names both, and every shipped limit is in the text."""
+    data = _base()
+    data["initial_grasp"]["grip_force_n"] = 500.0
+    data["plant"]["sim"]["timestep_s"] = 0.5
+    path = tmp_path / "impossible.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    assert main(["validate", "--schema-only", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count(f"{path}:") == 5, err
+    for expect in (
+        "initial_grasp.grip_force_n: 500 N is outside the controller's normal-force bounds",
+        "initial_grasp.grip_force_n: a 500 N grip deflects the flexure of finger 'f0' by up to 833 mm",
+        "plant.sim.timestep_s: 0.5 s is longer than the control period",
+        "plant.sim.timestep_s: 0.5 s is beyond the largest stable step of the flexure of finger 'f0' under implicitfast, 20.9 ms",
+        "plant.sim.contact_solref_s: 0.002 s is shorter than two time steps",
+    ):
+        assert expect in err, err
+
+
+def test_a_hardware_plant_skips_the_sim_step_against_the_loop(tmp_path, capsys):
+    """The sim section's step need not divide a hardware loop's period (the hand keeps its own time), but
+    it must stay stable: ``qproll emulate`` runs the simulated hand from it."""
+    data = _base()
+    data["plant"]["kind"] = "hardware"
+    data["plant"]["sim"].update(timestep_s=0.0015, contact_solref_s=0.003)
+    path = tmp_path / "hw.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    assert main(["validate", "--schema-only", str(path)]) == 0, capsys.readouterr().err
+    data["plant"]["sim"].update(timestep_s=0.03, contact_solref_s=0.06)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    assert main(["validate", "--schema-only", str(path)]) == 2
+    assert "plant.sim.timestep_s: 0.03 s is beyond the largest stable step" in capsys.readouterr().err

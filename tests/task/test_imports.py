@@ -19,7 +19,7 @@ def _run(code: str) -> None:
 
 def test_loading_a_task_stays_light():
     _run(
-        "import sys; import qproll.task.feasibility, qproll.task.loading, qproll.task.model; "
+        "import sys; import qproll.task.feasibility, qproll.task.loading, qproll.task.model, qproll.task.physical; "
         "qproll.task.loading.load_task('problems/cylinder_spin.yaml'); "
         "heavy = {'pinocchio', 'mujoco', 'casadi', 'qproll.control.kinematics'} & set(sys.modules); "
         "assert not heavy, heavy"
