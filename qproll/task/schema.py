@@ -16,6 +16,7 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -32,6 +33,17 @@ PositiveFloat = Annotated[float, Field(gt=0.0)]
 NonNegativeFloat = Annotated[float, Field(ge=0.0)]
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Vec6 = Annotated[list[float], Field(min_length=6, max_length=6)]
+
+
+def _unit(v: list[float]) -> list[float]:
+    n = math.sqrt(sum(x * x for x in v))
+    if not n > 1e-9 or not math.isfinite(n):
+        raise ValueError("must be a non-zero finite vector")
+    return [x / n for x in v]
+
+
+# A direction: any non-zero 3-vector, stored normalised.
+UnitVec3 = Annotated[Vec3, AfterValidator(_unit)]
 
 
 class Strict(BaseModel):
@@ -69,13 +81,6 @@ class PoseConfig(Strict):
         T[:3, :3] = rpy_to_matrix(self.rpy_rad)
         T[:3, 3] = self.position_m
         return T
-
-
-def _unit(v: list[float], name: str) -> list[float]:
-    n = math.sqrt(sum(x * x for x in v))
-    if not n > 1e-9 or not math.isfinite(n):
-        raise ValueError(f"{name} must be a non-zero finite vector")
-    return [x / n for x in v]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -138,15 +143,10 @@ class FingertipConfig(Strict):
     """Hemispherical dome: radius [m], dome axis in {f} and the sensing cap half-angle [rad]."""
 
     radius_m: PositiveFloat = 0.0127
-    dome_axis: Vec3 = [0.0, 0.0, 1.0]
+    dome_axis: UnitVec3 = [0.0, 0.0, 1.0]
     cap_half_angle_rad: Annotated[float, Field(gt=0.0, le=math.pi / 2)] = 1.2
     mass_kg: PositiveFloat = 0.007
     friction: PositiveFloat = 1.0
-
-    @field_validator("dome_axis")
-    @classmethod
-    def _axis(cls, v: list[float]) -> list[float]:
-        return _unit(v, "dome_axis")
 
 
 class FlexureConfig(Strict):
@@ -261,17 +261,12 @@ class EnvironmentConfig(Strict):
     """
 
     type: Literal["free", "hinge", "screw", "prismatic"]
-    axis: Vec3 = [0.0, 0.0, 1.0]
+    axis: UnitVec3 = [0.0, 0.0, 1.0]
     point_m: Vec3 = [0.0, 0.0, 0.0]
     pitch_m_per_rad: float = 0.0
     friction_loss: NonNegativeFloat = 0.0
     damping: NonNegativeFloat = 0.0
     preload_n: NonNegativeFloat = 0.0
-
-    @field_validator("axis")
-    @classmethod
-    def _axis(cls, v: list[float]) -> list[float]:
-        return _unit(v, "axis")
 
     @model_validator(mode="after")
     def _pitch(self) -> EnvironmentConfig:
@@ -488,12 +483,20 @@ class ControllerConfig(Strict):
 # Plant
 
 
-class TactileSensorConfig(Strict):
+class FrameStreamConfig(Strict):
+    """A simulated sensor's frames: captured at ``rate_hz``, each delivered ``latency_s`` after its
+    capture, with the sensor's noise or (``noise: false``) exact."""
+
+    rate_hz: PositiveFloat
+    latency_s: NonNegativeFloat
+    noise: bool = True
+
+
+class TactileSensorConfig(FrameStreamConfig):
     """Simulated Visiflex: frame rate, latency, noise (wrench noise is shaped by K), drift, dropouts."""
 
     rate_hz: PositiveFloat = 60.0
     latency_s: NonNegativeFloat = 0.01
-    noise: bool = True
     deflection_noise_rad: NonNegativeFloat = 2e-4
     deflection_noise_m: NonNegativeFloat = 5e-6
     location_noise_rad: NonNegativeFloat = 0.01
@@ -501,12 +504,11 @@ class TactileSensorConfig(Strict):
     dropout_probability: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
 
 
-class VisionSensorConfig(Strict):
+class VisionSensorConfig(FrameStreamConfig):
     """Object-pose tracker: rate, latency and noise."""
 
     rate_hz: PositiveFloat = 30.0
     latency_s: NonNegativeFloat = 0.03
-    noise: bool = True
     position_noise_m: NonNegativeFloat = 3e-4
     rotation_noise_rad: NonNegativeFloat = 3e-3
 
@@ -551,18 +553,22 @@ class LoopConfig(Strict):
 
 
 class SuccessConfig(Strict):
-    """What makes a run a success."""
+    """What makes a run a success (:mod:`qproll.apps.success` applies it to the run's summary): the
+    object follows the desired motion closely enough, and the grasp holds throughout."""
 
+    # The object's pose error, RMS over the run and at its end: rotation [rad], translation [m].
     max_tracking_rms_rad: PositiveFloat = 0.05
     max_final_error_rad: PositiveFloat = 0.05
     max_tracking_rms_m: PositiveFloat = 0.005
     max_final_error_m: PositiveFloat = 0.005
+    # The grasp: every normal force at least this [N], every contact's accumulated slip at most this [m].
     min_normal_force_n: NonNegativeFloat = 0.1
     max_slip_m: PositiveFloat = 0.003
 
 
 class TaskConfig(Strict):
-    """A whole task file."""
+    """A whole task file: the hand, the object on its environment joint, the initial grasp, the desired
+    motion, the controller, the loop, the plant and the success criteria, one section each."""
 
     name: str
     description: str = ""

@@ -94,6 +94,8 @@ BROKEN = [
     ("missing key", _set("object.mass_kg", _DELETE), "object.mass_kg", "Field required"),
     ("unknown solver", _set("controller.solver.name", "nosuchqp"), "controller.solver.name", "unknown QP solver"),
     ("unknown shape", _set("object.shape.type", "torus"), "object.shape", "cylinder"),
+    ("zero dome axis", _set("hand.fingers.0.fingertip.dome_axis", [0.0, 0.0, 0.0]), "hand.fingers[0].fingertip.dome_axis", "must be a non-zero finite vector"),
+    ("zero joint axis", _set("object.environment.axis", [0.0, 0.0, 0.0]), "object.environment.axis", "must be a non-zero finite vector"),
     ("cap beyond hemisphere", _set("hand.fingers.0.fingertip.cap_half_angle_rad", 2.0), "hand.fingers[0].fingertip.cap_half_angle_rad", "less than or equal"),
     ("screw without pitch", _set("object.environment.type", "screw"), "object.environment", "pitch"),
     (
