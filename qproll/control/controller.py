@@ -37,12 +37,13 @@ from qproll.control.qp.problem import QPProblem, TickQP
 from qproll.control.qp.solvers import make_backend
 from qproll.control.qp.tasks import W_CENTRING, W_GRIP, W_JOINT, W_OBJECT, W_WRENCH
 from qproll.control.reference import ObjectReference
-from qproll.control.sensing import GraspSensing, SensedGrasp, environment_from_task, surface_from_task
+from qproll.control.sensing import GraspSensing, SensedGrasp
 from qproll.control.smoothing import CommandSmoother
 from qproll.mechanics import rates
 from qproll.mechanics.errors import QprollError
 from qproll.mechanics.grasp import GRAVITY_W
 from qproll.mechanics.surfaces import Cylinder, Sphere, Surface
+from qproll.task.model import environment_from_task, surface_from_task
 from qproll.task.schema import TaskConfig
 
 __all__ = ["FeedforwardController", "QPController", "TickInfo", "make_controller"]

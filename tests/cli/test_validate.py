@@ -7,15 +7,12 @@ import copy
 import re
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
-from pydantic import TypeAdapter
 
 from qproll.cli import main
-from qproll.task.feasibility import check_initial_grasp, contact_target, object_sdf
+from qproll.task.feasibility import check_initial_grasp
 from qproll.task.loading import load_task
-from qproll.task.schema import GraspContactConfig, Shape
 
 REPO = Path(__file__).parents[2]
 SHIPPED = sorted((REPO / "problems").glob("*.yaml"))
@@ -49,6 +46,28 @@ def _set(path: str, value):
 
 _DELETE = object()
 
+
+def _all(*mutations):
+    def mutate(d):
+        for m in mutations:
+            m(d)
+
+    return mutate
+
+
+# The first finger's flexure undamped with kr = 5 N·m/rad: its rotational mode (ω = √(kr/I), I = ball
+# 4.5e-7 + hinge armature 2e-6 kg·m²) is stable for steps up to 2/ω = 1.40 ms; 2 ms is one tick at 500 Hz.
+_UNSTABLE_STEP = _all(
+    _set(
+        "hand.fingers.0.flexure",
+        {
+            "damping_s": 0.0,
+            "stiffness": {"rotational_nm_per_rad": [5.0] * 3, "translational_n_per_m": [600.0] * 3},
+        },
+    ),
+    _set("plant.sim", {"timestep_s": 0.002, "contact_solref_s": 0.004}),
+)
+
 # (id, mutation, key path expected in the message, text expected in the message)
 BROKEN = [
     ("negative radius", _set("object.shape.radius_m", -0.03), "object.shape.radius_m", "greater than 0"),
@@ -75,6 +94,8 @@ BROKEN = [
     ("missing key", _set("object.mass_kg", _DELETE), "object.mass_kg", "Field required"),
     ("unknown solver", _set("controller.solver.name", "nosuchqp"), "controller.solver.name", "unknown QP solver"),
     ("unknown shape", _set("object.shape.type", "torus"), "object.shape", "cylinder"),
+    ("zero dome axis", _set("hand.fingers.0.fingertip.dome_axis", [0.0, 0.0, 0.0]), "hand.fingers[0].fingertip.dome_axis", "must be a non-zero finite vector"),
+    ("zero joint axis", _set("object.environment.axis", [0.0, 0.0, 0.0]), "object.environment.axis", "must be a non-zero finite vector"),
     ("cap beyond hemisphere", _set("hand.fingers.0.fingertip.cap_half_angle_rad", 2.0), "hand.fingers[0].fingertip.cap_half_angle_rad", "less than or equal"),
     ("screw without pitch", _set("object.environment.type", "screw"), "object.environment", "pitch"),
     (
@@ -93,6 +114,16 @@ BROKEN = [
     ("wrong joint count", _set("initial_grasp", {"joint_angles_rad": [0.0, 0.1]}), "initial_grasp.joint_angles_rad", "expected 9 angles"),
     ("bad hardware section", _set("plant.hardware", {"hand_prot": 47100}), "plant.hardware.hand_prot", "unknown key"),
     ("hardware limits reversed", _set("plant.hardware", {"hard_min_rad": [1.0], "hard_max_rad": [0.0]}), "plant.hardware", ""),
+    ("direction on a cylinder", _set("initial_grasp.contacts.0.direction", [1.0, 0.0, 0.0]), "initial_grasp.contacts[0].direction", "placed by azimuth_rad"),
+    # The physically impossible: each named at its key, with the limit it breaks.
+    ("grip above the force bounds", _set("initial_grasp.grip_force_n", 500.0), "initial_grasp.grip_force_n", "500 N is outside the controller's normal-force bounds [controller.normal_force.min_n, max_n] = [0.3, 8] N"),
+    ("grip below the force bounds", _set("initial_grasp.grip_force_n", 0.1), "initial_grasp.grip_force_n", "[0.3, 8] N"),
+    ("grip beyond the flexure", _set("initial_grasp.grip_force_n", 5.0), "initial_grasp.grip_force_n", "by up to 8.33 mm (for a contact on its sensing cap), beyond hand.fingers[0].flexure.max_translation_m = 6 mm: this flexure holds at most 3.6 N"),
+    ("grip beyond a soft flexure", _set("hand.fingers.0.flexure.max_translation_m", 0.002), "initial_grasp.grip_force_n", "hand.fingers[0].flexure.max_translation_m = 2 mm: this flexure holds at most 1.2 N"),
+    ("step longer than a tick", _set("plant.sim.timestep_s", 0.5), "plant.sim.timestep_s", "0.5 s is longer than the control period 1/loop.rate_hz = 2 ms"),
+    ("tick not a whole number of steps", _set("plant.sim.timestep_s", 0.0015), "plant.sim.timestep_s", "2 ms is not a whole number of 1.5 ms steps"),
+    ("step beyond the flexure's stable step", _UNSTABLE_STEP, "plant.sim.timestep_s", "0.002 s is beyond the largest stable step of the flexure of finger 'f0' under implicitfast, 1.4 ms"),
+    ("contact softer than asked", _set("plant.sim.contact_solref_s", 0.0015), "plant.sim.contact_solref_s", "0.0015 s is shorter than two time steps (2 × plant.sim.timestep_s = 0.002 s)"),
 ]  # fmt: skip
 
 
@@ -170,29 +201,37 @@ def test_initial_grasp_given_as_joint_angles(tmp_path, capsys):
     assert rc == 2 and "initial_grasp.joint_angles_rad[2]" in err and "outside its limits" in err
 
 
-@pytest.mark.parametrize(
-    "shape",
-    [
-        {"type": "cylinder", "radius_m": 0.03, "half_length_m": 0.04},
-        {"type": "sphere", "radius_m": 0.03},
-        {"type": "ellipsoid", "semi_axes_m": [0.05, 0.04, 0.03]},
-        {"type": "box", "half_sizes_m": [0.03, 0.02, 0.025], "edge_radius_m": 0.004},
-    ],
-    ids=lambda s: s["type"],
-)
-def test_contact_targets_lie_on_the_surface(shape):
-    """The initial-contact point is on the surface (signed distance 0) and its normal points outward."""
-    s = TypeAdapter(Shape).validate_python(shape)
-    rng = np.random.default_rng(7)
-    for _ in range(20):
-        d = rng.normal(size=3)
-        if shape["type"] == "box":  # a face centre region, away from the rounded edges
-            k = int(np.argmax(np.abs(d)))
-            d = np.eye(3)[k] * np.sign(d[k]) + 0.1 * rng.normal(size=3)
-        c = GraspContactConfig(
-            finger="f", azimuth_rad=float(rng.uniform(0, 6.3)), height_m=0.01, direction=list(d)
-        )
-        p, n = contact_target(s, c)
-        assert abs(object_sdf(s, p)) < 1e-9
-        assert abs(np.linalg.norm(n) - 1.0) < 1e-12
-        assert object_sdf(s, p + 1e-4 * n) == pytest.approx(1e-4, rel=1e-3)
+def test_impossible_grip_and_step_are_reported_together(tmp_path, capsys):
+    """The issue's two cases in one file: a 500 N grip on 600 N/m flexures and a 0.5 s step under a 500 Hz
+    loop; validation (without the hand model, even) names both, and every shipped limit is in the text."""
+    data = _base()
+    data["initial_grasp"]["grip_force_n"] = 500.0
+    data["plant"]["sim"]["timestep_s"] = 0.5
+    path = tmp_path / "impossible.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    assert main(["validate", "--schema-only", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count(f"{path}:") == 5, err
+    for expect in (
+        "initial_grasp.grip_force_n: 500 N is outside the controller's normal-force bounds",
+        "initial_grasp.grip_force_n: a 500 N grip deflects the flexure of finger 'f0' by up to 833 mm",
+        "plant.sim.timestep_s: 0.5 s is longer than the control period",
+        "plant.sim.timestep_s: 0.5 s is beyond the largest stable step of the flexure of finger 'f0' under implicitfast, 20.9 ms",
+        "plant.sim.contact_solref_s: 0.002 s is shorter than two time steps",
+    ):
+        assert expect in err, err
+
+
+def test_a_hardware_plant_skips_the_sim_step_against_the_loop(tmp_path, capsys):
+    """The sim section's step need not divide a hardware loop's period (the hand keeps its own time), but
+    it must stay stable: ``qproll emulate`` runs the simulated hand from it."""
+    data = _base()
+    data["plant"]["kind"] = "hardware"
+    data["plant"]["sim"].update(timestep_s=0.0015, contact_solref_s=0.003)
+    path = tmp_path / "hw.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    assert main(["validate", "--schema-only", str(path)]) == 0, capsys.readouterr().err
+    data["plant"]["sim"].update(timestep_s=0.03, contact_solref_s=0.06)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    assert main(["validate", "--schema-only", str(path)]) == 2
+    assert "plant.sim.timestep_s: 0.03 s is beyond the largest stable step" in capsys.readouterr().err
