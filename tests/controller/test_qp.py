@@ -69,9 +69,24 @@ def test_full_and_condensed_formulations_agree(tick):
     # resolve less accurately along the weakly weighted joint directions (H eigenvalues ~ρ = 1e-5)
     r = make_backend("qpsolvers:piqp", tolerance=1e-11).solve(full)
     assert r.status is QPStatus.OPTIMAL
-    np.testing.assert_allclose(r.x[: tick.c.sizes.nq], dq, atol=2e-6)
     eq, ineq = full.residuals(r.x)
     assert eq < 1e-8 and ineq < 1e-8
+    # θ̇ of the full solution solves the condensed QP: feasible there, with the same objective. Along the
+    # weakly weighted joint directions (H eigenvalues ~ρ = 1e-5) the solver's tolerance allows θ̇ to move
+    # by ~tol/ρ, so the rates are compared in the H-norm, which the objective bounds: ½‖Δθ̇‖²_H ≤ Δf.
+    d = r.x[: tick.c.sizes.nq]
+    Cd = hard.C @ d
+    assert np.all(Cd >= hard.l - 1e-8) and np.all(Cd <= hard.u + 1e-8)
+    assert np.all(d >= hard.lb - 1e-10) and np.all(d <= hard.ub + 1e-10)
+
+    def objective(x):
+        return 0.5 * x @ hard.H @ x + hard.g @ x
+
+    df = objective(d) - objective(dq)
+    assert abs(df) <= 1e-9 * max(1.0, abs(objective(dq)))
+    e = d - dq
+    assert 0.5 * e @ hard.H @ e <= abs(df) + 1e-12
+    np.testing.assert_allclose(d, dq, atol=1e-5)  # [rad/s]
 
 
 def test_daqp_is_exact_on_the_full_form(cylinder_start, new_controller):
