@@ -30,13 +30,18 @@ from qproll.mechanics.contact import tangent_basis
 from qproll.mechanics.errors import InvalidInputError, QprollError, require_pose, require_shape
 from qproll.mechanics.flexure import spring_wrench
 from qproll.mechanics.grasp import EnvironmentJoint, FingerState, GraspState, _per_finger
-from qproll.mechanics.lie import Ad, exp_se3, exp_so3, inv_pose, skew
+from qproll.mechanics.lie import Ad, exp_se3, exp_so3, inv_pose, left_jacobian_se3, skew, wrench_matrix
 from qproll.mechanics.surfaces import Fingertip, Surface, contact_on_object
 
 __all__ = ["EquilibriumError", "EquilibriumResult", "anchors_for_grip", "static_equilibrium"]
 
 ILL_POSED_RCOND = 1e-12
 """The Newton system is treated as singular (no isolated equilibrium) below this σ_min/σ_max."""
+
+# Newton on the rest pose stops on a step below this fraction of the deflection (in the stiffness norm);
+# it converges quadratically, so the step after it would be far below rounding
+_REST_POSE_RTOL = 1e-10
+_REST_POSE_MAX_ITER = 50
 
 
 class EquilibriumError(QprollError, RuntimeError):
@@ -73,22 +78,51 @@ def _rotation_taking(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return exp_so3(w / s * math.atan2(s, c))
 
 
-def _anchor_for_wrench(T_wf: np.ndarray, K: np.ndarray, F: np.ndarray, finger: int) -> np.ndarray:
-    """T_wf0 whose flexure law gives F at the tip pose T_wf: X = −K⁻¹ Ad_{T_wf0}ᵀ F, T_wf0 = T_wf exp(−X).
+def _energy_norm(X: np.ndarray, K: np.ndarray) -> float:
+    """√(XᵀKX): a deflection measured by its spring energy, which weighs rotations and translations alike."""
+    return math.sqrt(max(float(X @ K @ X), 0.0))
 
-    Solved by fixed-point iteration; the map contracts when the deflection is small (‖X‖ ≪ 1).
+
+def _anchor_for_wrench(T_wf: np.ndarray, K: np.ndarray, F: np.ndarray, finger: int) -> np.ndarray:
+    """T_wf0 whose flexure law gives the world wrench F at the tip pose T_wf (mechanics.md §3.1).
+
+    With T_wf0 = T_wf exp(−X) the law F = Ad_{T_f0w}ᵀ(−K X) reads G(X) = X + K⁻¹ F^f0(X) = 0, with
+    F^f0 = Ad_{T_wf0}ᵀ F the wrench in the rest frame. The rest frame turns with X, dF^f0 = −W(F^f0) J_l(X) dX,
+    so Newton's step solves (I − K⁻¹ W(F^f0) J_l(X)) ΔX = −G(X). The plain fixed point X ← −K⁻¹ F^f0(X) is
+    not used: its map does not contract once the moment terms W(F^f0) are large against the stiffness (a
+    firm grip on a soft rotational flexure). The iteration stops on a step below a fraction of the
+    deflection, both measured in the stiffness norm √(XᵀKX): an absolute bound is either loose for a small
+    deflection or below the rounding of a large one.
+
+    Raises:
+        EquilibriumError: no rest pose within a flexure rotation below π gives F.
     """
     Kinv = np.linalg.inv(K)
+
+    def residual(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        F_f0 = Ad(T_wf @ exp_se3(-X)).T @ F
+        return X + Kinv @ F_f0, F_f0
+
     X = np.zeros(6)
-    for _ in range(200):
-        T_wf0 = T_wf @ exp_se3(-X)
-        X_new = -Kinv @ (Ad(T_wf0).T @ F)
-        if np.abs(X_new - X).max() < 1e-16:
-            return T_wf @ exp_se3(-X_new)
-        X = X_new
+    G, F_f0 = residual(X)
+    for _ in range(_REST_POSE_MAX_ITER):
+        dX = -np.linalg.solve(np.eye(6) - Kinv @ wrench_matrix(F_f0) @ left_jacobian_se3(X), G)
+        if _energy_norm(dX, K) <= _REST_POSE_RTOL * _energy_norm(X + dX, K):
+            X = X + dX
+            if np.linalg.norm(X[:3]) < math.pi:
+                return T_wf @ exp_se3(-X)
+            break
+        # halve a step that does not reduce the residual (far from the solution only)
+        step, g0 = 1.0, float(np.abs(G).max())
+        while True:
+            G_try, F_try = residual(X + step * dX)
+            if float(np.abs(G_try).max()) < g0 or step < 1e-3:
+                break
+            step *= 0.5
+        X, G, F_f0 = X + step * dX, G_try, F_try
     raise EquilibriumError(
         f"finger {finger}: no flexure rest pose gives the requested contact wrench (deflection too large)",
-        {"deflection": float(np.abs(X_new - X).max())},
+        {"deflection": float(np.abs(X).max()), "residual": float(np.abs(G).max())},
     )
 
 

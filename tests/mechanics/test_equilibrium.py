@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from qproll.mechanics import lie
 from qproll.mechanics.equilibrium import EquilibriumError, anchors_for_grip, static_equilibrium
@@ -94,12 +96,16 @@ CASES = ["free sphere, gravity", "free ellipsoid, F_ext", "cylinder on hinge, ax
 
 @pytest.mark.parametrize("name", CASES)
 def test_anchors_for_grip_is_an_equilibrium(name):
-    state, _ = grasp_case(name)
-    assert np.abs(state.net_wrench).max() < 1e-12
+    state, kw = grasp_case(name)
     assert state.contact_moment_residuals().max() < 1e-14
     assert np.abs(state.gaps()).max() < 1e-15
-    if state.env.k < 6:
-        assert np.allclose(state.env.S.T @ (state.F_ext), 0, atol=1e-12) or "F_axis" in grasp_case(name)[1]
+    # the state's F_ext balances the fingers and gravity: for a free object it is the given F_ext, with a
+    # joint its part along the joint is the given F_axis (the support takes the rest)
+    if state.env.k == 6:
+        assert np.abs(state.F_ext - kw.get("F_ext", np.zeros(6))).max() < 1e-12
+    else:
+        S = state.env.S
+        assert np.abs(S.T @ (state.F_ext - kw.get("F_axis", np.zeros(6)))).max() < 1e-12
 
 
 @pytest.mark.parametrize("name,mode", [(c, "nu") for c in CASES[1:3]] + [(c, "reference") for c in CASES])
@@ -262,3 +268,101 @@ def test_O12_integrated_rates_keep_statics():
     assert res[0.01][0] < 1e-3, "O12 net wrench residual at dt = 10 ms"
     approx = integrate(state0, V_a, 0.01, 1.0, exact=False)
     assert np.linalg.norm(approx.net_wrench) > 20 * res[0.01][0], "J_l⁻¹ := I disagrees with the static model"
+
+
+# --- anchors_for_grip with soft rotational flexures and firm grips --------------------------------------
+
+
+def requested_wrenches(state, f_N, g):
+    """The contact wrenches a symmetric grip asks for, written out: n fingers equally spaced round the
+    object with the COM at the centroid of the contacts, so the min-norm balance of gravity gives every
+    finger the same share, f_i = −f_N n_i − m g / n (pure forces at p_i)."""
+    n = state.n_fingers
+    out = []
+    for fs in state.fingers:
+        f = -f_N * fs.n_w - state.mass_kg * g / n
+        out.append(np.concatenate([np.cross(fs.p_w, f), f]))
+    return out
+
+
+def independent_rest_pose(T_wf, K, F):
+    """The flexure rest pose T_wf0 with spring_wrench(T_wf0, T_wf, K) = F, by scipy's Levenberg–Marquardt
+    on the rest pose parametrised by a rotation vector and a translation (scipy's rotation, not lie's),
+    started from the undeflected pose T_wf0 = T_wf."""
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    from qproll.mechanics.flexure import spring_wrench
+
+    def pose(x):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
+        T[:3, 3] = x[3:]
+        return T
+
+    scale = 1.0 / np.diag(K)  # rows in rad and m
+    x0 = np.concatenate([Rotation.from_matrix(T_wf[:3, :3]).as_rotvec(), T_wf[:3, 3]])
+    sol = least_squares(
+        lambda x: scale * (spring_wrench(pose(x), T_wf, K) - F), x0, method="lm", xtol=1e-15, ftol=1e-15
+    )
+    return pose(sol.x)
+
+
+def opposed_grip(k_rot, k_t, f_N, mass_kg, n=2, radius_m=0.025, tilt=(0.3, -0.2, 0.1)):
+    """n domes equally spaced round a cylinder of radius R (COM on the axis, at the contacts' height), the
+    object tilted so that gravity loads the contacts both along the axis and across it."""
+    K = np.diag([k_rot] * 3 + [k_t] * 3)
+    T_wo = lie.make_pose(lie.exp_so3(np.array(tilt)), np.array([0.01, -0.02, 0.05]))
+    qs = [np.array([np.cos(a), np.sin(a), 0.0]) for a in 2 * np.pi * np.arange(n) / n]
+    T_af0 = lie.make_pose(lie.exp_so3(np.array([0.0, 0.0, 0.4])), np.array([0.0, 0.0, 0.03]))
+    state = anchors_for_grip(T_wo, Cylinder(radius_m), qs, Fingertip(), K, T_af0, f_N, mass_kg=mass_kg)
+    return state, K
+
+
+def check_soft_grip(state, K, f_N):
+    """The grip the anchors give: the flexure law produces the requested wrenches (and the rest poses
+    agree with an independent solve), the domes touch at their poles with pure forces, and the object is
+    in equilibrium with no environment wrench."""
+    g = state.gravity_w
+    F_req = requested_wrenches(state, f_N, g)
+    F_scale = max(np.abs(F).max() for F in F_req)
+    for i, fs in enumerate(state.fingers):
+        assert np.abs(fs.F_con - F_req[i]).max() < 1e-12 * F_scale, f"flexure law, finger {i}"
+        T_wf0 = independent_rest_pose(fs.T_wf, K, F_req[i])
+        assert np.abs(fs.T_wf0 - T_wf0).max() < 1e-12, f"rest pose vs the independent solve, finger {i}"
+        nu = fs.fingertip.contact_direction(fs.T_wf, fs.n_w)
+        assert np.abs(nu - fs.fingertip.axis_f).max() < 1e-14, f"contact at the pole, finger {i}"
+        assert np.abs(fs.T_wf[:3, 3] - fs.fingertip.radius_m * fs.n_w - fs.p_w).max() < 1e-15
+    assert np.abs(state.gaps()).max() < 1e-15, "the domes touch the surface"
+    assert state.contact_moment_residuals().max() < 1e-13 * F_scale, "pure forces at the contacts"
+    balance = sum(f.F_con for f in state.fingers) + state.F_g
+    assert np.abs(balance).max() < 1e-12 * F_scale, "ΣF_con + F_g = 0 (no environment wrench)"
+
+
+def test_soft_rotational_flexure_firm_grip():
+    """0.05 N·m/rad, 600 N/m, two opposed domes on a 25 mm cylinder at 20 N holding 0.1 kg: the plain
+    fixed point X ← −K⁻¹Ad_{T_wf0}ᵀF does not contract there (the moment of the 20 N force about the
+    deflected rest frame against 0.05 N·m/rad)."""
+    state, K = opposed_grip(0.05, 600.0, 20.0, 0.1)
+    check_soft_grip(state, K, 20.0)
+    for f in state.fingers:  # the derivative of that map at the solution, K⁻¹W(F^f0)J_l(X), has |λ| > 1
+        X = lie.log_se3(lie.inv_pose(f.T_wf0) @ f.T_wf)
+        F_f0 = lie.Ad(f.T_wf0).T @ f.F_con
+        D = np.linalg.solve(K, lie.wrench_matrix(F_f0) @ lie.left_jacobian_se3(X))
+        assert np.abs(np.linalg.eigvals(D)).max() > 1.0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    k_rot=st.floats(0.02, 5.0),
+    k_t=st.floats(300.0, 5000.0),
+    f_N=st.floats(0.5, 30.0),
+    mass_kg=st.floats(0.0, 0.3),
+    n=st.integers(2, 4),
+)
+def test_soft_and_firm_flexures_under_load(k_rot, k_t, f_N, mass_kg, n):
+    """Soft and firm rotational [N·m/rad] and translational [N/m] flexures, light and firm grips [N],
+    2–4 fingers; flexure compressions up to 50 mm (rotations then reach ~0.6 rad)."""
+    assume(f_N / k_t <= 0.05)
+    state, K = opposed_grip(k_rot, k_t, f_N, mass_kg, n)
+    check_soft_grip(state, K, f_N)
