@@ -16,6 +16,8 @@ from qproll.mechanics.errors import ContactError
 from qproll.mechanics.lie import skew
 
 __all__ = [
+    "TANGENT_SEED_SWITCH",
+    "basis_from_seed",
     "contact_point_rate",
     "fingertip_location_rate",
     "normal_rate",
@@ -29,17 +31,35 @@ __all__ = [
 # A relative curvature below this fraction of the fingertip curvature is a conforming contact [1].
 CONFORMING_RTOL = 1e-9
 
+TANGENT_SEED_SWITCH = 0.9
+"""|n_x| from which :func:`tangent_basis` seeds t₁ with e_y instead of e_x (so the seed is never near n)."""
+
 
 def tangent_basis(n: np.ndarray) -> np.ndarray:
-    """A 3×2 orthonormal basis B = [t₁ t₂] of the plane ⟂ n, with t₁ × t₂ = n."""
-    # t₁ = a − (a·n)n with a = e_x (or e_y near ±e_x), t₂ = n × t₁, in plain floats: this runs per
-    # finger per tick, and numpy's per-call cost dwarfs the arithmetic
+    """A 3×2 orthonormal basis B = [t₁ t₂] of the plane ⟂ n, with t₁ × t₂ = n.
+
+    t₁ is e_x projected onto the plane while |n_x| < :data:`TANGENT_SEED_SWITCH`, else e_y
+    (:func:`basis_from_seed`).
+    """
+    # plain floats: this runs per finger per tick, and numpy's per-call cost dwarfs the arithmetic
     n0, n1, n2 = n.tolist() if isinstance(n, np.ndarray) and n.shape == (3,) else (n[0], n[1], n[2])
-    if abs(n0) < 0.9:
-        x, y, z = 1.0 - n0 * n0, -n0 * n1, -n0 * n2
-    else:
-        x, y, z = -n1 * n0, 1.0 - n1 * n1, -n1 * n2
-    s = math.sqrt(x * x + y * y + z * z)
+    seed = (1.0, 0.0, 0.0) if abs(n0) < TANGENT_SEED_SWITCH else (0.0, 1.0, 0.0)
+    return basis_from_seed((n0, n1, n2), seed, math.sqrt)
+
+
+def basis_from_seed(n, a, sqrt) -> np.ndarray:
+    """[t₁ t₂] with t₁ = (a − (a·n)n)/‖a − (a·n)n‖ and t₂ = n × t₁, for a unit n and a seed a not along n.
+
+    Plain arithmetic on the entries, so it serves floats and symbolic scalars alike (with the matching
+    ``sqrt``): the compiled assembly picks the seed of :func:`tangent_basis` with its own branch and calls
+    this. For a seed e_x or e_y the products with its zeros are exact, so floats give the same numbers as
+    the projection written out.
+    """
+    n0, n1, n2 = n
+    a0, a1, a2 = a
+    d = a0 * n0 + a1 * n1 + a2 * n2
+    x, y, z = a0 - d * n0, a1 - d * n1, a2 - d * n2
+    s = sqrt(x * x + y * y + z * z)
     x, y, z = x / s, y / s, z / s
     return np.array([[x, n1 * z - n2 * y], [y, n2 * x - n0 * z], [z, n0 * y - n1 * x]])
 

@@ -7,8 +7,9 @@ homogeneous transforms.
 The seed paper orders twists (v, ω) while keeping wrenches (m, f); :func:`to_paper_order`,
 :func:`from_paper_order` and :func:`matrix_to_paper_order` convert at that interface only.
 
-Every trigonometric coefficient below that cancels near θ = 0 is evaluated by its Taylor series for θ < 1
-(terms to θ²⁰, so the truncation error is far below machine precision) and by its closed form above.
+Every trigonometric coefficient below that cancels near θ = 0 is evaluated by its Taylor series for
+θ < :data:`SERIES_BELOW` (terms to θ²⁰, so the truncation error is far below machine precision) and by its
+closed form above; the compiled assembly uses the same tables and switch point.
 """
 
 from __future__ import annotations
@@ -19,8 +20,11 @@ import numpy as np
 
 __all__ = [
     "PAPER_PERMUTATION",
+    "SERIES",
+    "SERIES_BELOW",
     "Ad",
     "ad",
+    "closed_form",
     "exp_se3",
     "exp_so3",
     "from_paper_order",
@@ -33,6 +37,7 @@ __all__ = [
     "log_so3",
     "make_pose",
     "matrix_to_paper_order",
+    "series",
     "skew",
     "to_paper_order",
     "vee3",
@@ -40,65 +45,87 @@ __all__ = [
 ]
 
 _I3 = np.eye(3)
-_SERIES_BELOW = 1.0
-_N_TERMS = 11
 
-# Series coefficients of f_n(θ) = Σ_k (−1)^k θ^{2k}/(2k+n)!; f_1 = sinθ/θ, f_2 = (1−cosθ)/θ²,
-# f_3 = (θ−sinθ)/θ³, f_4 = (θ²/2+cosθ−1)/θ⁴, f_5 = (sinθ−θ+θ³/6)/θ⁵.
-_F_COEF = {
-    n: tuple((-1.0) ** k / math.factorial(2 * k + n) for k in reversed(range(_N_TERMS)))
-    for n in (1, 2, 3, 4, 5)
+SERIES_BELOW = 1.0
+"""The angle θ [rad] below which every coefficient of :data:`SERIES` is evaluated by its Taylor series (and
+by its closed form above): the one switch point of the numpy functions here and of the compiled assembly."""
+
+_N_TERMS = 11  # terms to θ²⁰: below SERIES_BELOW the first term left out is under 1e-16 of the sum
+
+# f_n(θ) = Σ_k (−1)^k θ^{2k}/(2k+n)!: f_1 = sinθ/θ, f_2 = (1−cosθ)/θ², f_3 = (θ−sinθ)/θ³,
+# f_4 = (θ²/2+cosθ−1)/θ⁴, f_5 = (sinθ−θ+θ³/6)/θ⁵; and e(θ) = 1/θ² − cot(θ/2)/(2θ), the [ω]² coefficient of
+# J_l⁻¹ on SO(3): e = −Σ_{n≥1} (−1)^n B_{2n} θ^{2n−2}/(2n)! with the Bernoulli numbers B_2 … B_20.
+_BERNOULLI = (1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510, 43867 / 798)
+_BERNOULLI += (-174611 / 330,)
+SERIES = {
+    **{
+        f"f{n}": tuple((-1.0) ** k / math.factorial(2 * k + n) for k in reversed(range(_N_TERMS)))
+        for n in (1, 2, 3, 4, 5)
+    },
+    "e": tuple(
+        reversed([-((-1.0) ** n) * b / math.factorial(2 * n) for n, b in enumerate(_BERNOULLI, start=1)])
+    ),
 }
-# (1 − (θ/2)cot(θ/2))/θ² = −Σ_{n≥1} (−1)^n B_{2n} θ^{2n−2}/(2n)!, Bernoulli numbers B_2 … B_20.
-_BERNOULLI = [1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510]
-_BERNOULLI += [43867 / 798, -174611 / 330]
-_JINV_COEF = tuple(
-    reversed([-((-1.0) ** n) * b / math.factorial(2 * n) for n, b in enumerate(_BERNOULLI, start=1)])
-)
+"""Series coefficients c_k in θ² of each coefficient (keys "f1" … "f5", "e"), from the highest power down."""
+
+# the same tables and switch point under the names qproll.mechanics_fast reads
+_F_COEF = {n: SERIES[f"f{n}"] for n in (1, 2, 3, 4, 5)}
+_JINV_COEF = SERIES["e"]
+_SERIES_BELOW = SERIES_BELOW
 
 
-def _series(coef: tuple[float, ...], t2: float) -> float:
-    """Evaluate Σ_k c_k t2^k by Horner's rule; ``coef`` holds c_k from the highest k down (plain floats,
-    which Python multiplies several times faster than numpy scalars)."""
+def series(name: str, t2):
+    """Σ_k c_k (θ²)^k for the coefficient ``name`` of :data:`SERIES` by Horner's rule, at t2 = θ².
+
+    Plain arithmetic, so it serves floats (Python multiplies them several times faster than numpy
+    scalars) and symbolic scalars alike.
+    """
     acc = 0.0
-    for c in coef:
+    for c in SERIES[name]:
         acc = acc * t2 + c
     return acc
 
 
-def _f(n: int, theta: float) -> float:
-    """The coefficient f_n(θ) (see the table above), accurate to ~1e-16 relative near θ = 0."""
-    if theta < _SERIES_BELOW:
-        return _series(_F_COEF[n], theta * theta)
-    s, c = math.sin(theta), math.cos(theta)
-    if n == 1:
+def closed_form(name: str, theta, sin=math.sin, cos=math.cos):
+    """The closed form of the coefficient ``name`` of :data:`SERIES` at θ > 0 (it cancels badly near 0:
+    use it from :data:`SERIES_BELOW` up). Plain arithmetic on θ and the given sin and cos, so it serves
+    floats and symbolic scalars alike."""
+    if name == "e":  # singular at θ = 2π
+        h = 0.5 * theta
+        return 1.0 / theta**2 - cos(h) / (2.0 * theta * sin(h))
+    s, c = sin(theta), cos(theta)
+    if name == "f1":
         return s / theta
-    if n == 2:
+    if name == "f2":
         return (1.0 - c) / theta**2
-    if n == 3:
+    if name == "f3":
         return (theta - s) / theta**3
-    if n == 4:
+    if name == "f4":
         return (0.5 * theta**2 + c - 1.0) / theta**4
     return (s - theta + theta**3 / 6.0) / theta**5
 
 
-def _jinv_coef(theta: float) -> float:
-    """e(θ) = 1/θ² − cot(θ/2)/(2θ), the [ω]² coefficient of J_l⁻¹ on SO(3) (singular at θ = 2π)."""
-    if theta < _SERIES_BELOW:
-        return _series(_JINV_COEF, theta * theta)
-    h = 0.5 * theta
-    return 1.0 / theta**2 - math.cos(h) / (2.0 * theta * math.sin(h))
+def _coef(name: str, theta: float) -> float:
+    """The coefficient ``name`` of :data:`SERIES` at θ [rad]: relative error below 4e-16 for the series and
+    the closed forms of f₁–f₃, below 1e-14 for the closed forms of f₄, f₅ and e just above the switch point
+    (they still cancel there; tests/mechanics/test_lie.py)."""
+    return series(name, theta * theta) if theta < SERIES_BELOW else closed_form(name, theta)
 
 
 def skew(x: np.ndarray) -> np.ndarray:
-    """The 3×3 skew matrix [x] with [x]y = x × y."""
+    """The 3×3 skew matrix [x] with [x]y = x × y.
+
+    Of floats for a float vector; of the entries' own type for an object array (the compiled assembly
+    traces it over symbolic scalars).
+    """
     # plain floats: building an array from numpy scalars costs more than the conversion
     a, b, c = x.tolist() if isinstance(x, np.ndarray) and x.shape == (3,) else (x[0], x[1], x[2])
     return np.array([[0.0, -c, b], [c, 0.0, -a], [-b, a, 0.0]])
 
 
 def vee3(S: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`skew`: the 3-vector of the skew part of ``S`` (½(S − Sᵀ))^∨."""
+    """Inverse of :func:`skew`: the 3-vector of the skew part of ``S`` (½(S − Sᵀ))^∨ (floats or, like
+    :func:`skew`, symbolic scalars)."""
     return 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
 
 
@@ -188,7 +215,7 @@ def exp_so3(w: np.ndarray) -> np.ndarray:
     """Rodrigues: exp([ω]) = I + (sinθ/θ)[ω] + ((1−cosθ)/θ²)[ω]², θ = ‖ω‖ [rad]."""
     w3 = _floats3(w)
     theta = math.sqrt(w3[0] ** 2 + w3[1] ** 2 + w3[2] ** 2)
-    return np.array(_quadratic(w3, _f(1, theta), _f(2, theta))).reshape(3, 3)
+    return np.array(_quadratic(w3, _coef("f1", theta), _coef("f2", theta))).reshape(3, 3)
 
 
 def log_so3(R: np.ndarray) -> np.ndarray:
@@ -206,7 +233,7 @@ def log_so3(R: np.ndarray) -> np.ndarray:
     theta = math.atan2(s, c)
     if c > 0.0:
         # θ/sinθ = 1/f_1(θ)
-        f1 = _f(1, theta)
+        f1 = _coef("f1", theta)
         return np.array([s1 / f1, s2 / f1, s3 / f1])
     R = np.asarray(R, dtype=float)
     s_vec = np.array([s1, s2, s3])
@@ -224,8 +251,8 @@ def exp_se3(X: np.ndarray) -> np.ndarray:
     w1, w2, w3, v1, v2, v3 = X.tolist() if isinstance(X, np.ndarray) else X[:6]
     w = (float(w1), float(w2), float(w3))
     theta = math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
-    R = _quadratic(w, _f(1, theta), _f(2, theta))
-    p = _mat3_vec(_quadratic(w, _f(2, theta), _f(3, theta)), (float(v1), float(v2), float(v3)))
+    R = _quadratic(w, _coef("f1", theta), _coef("f2", theta))
+    p = _mat3_vec(_quadratic(w, _coef("f2", theta), _coef("f3", theta)), (float(v1), float(v2), float(v3)))
     return np.array([[*R[0:3], p[0]], [*R[3:6], p[1]], [*R[6:9], p[2]], [0.0, 0.0, 0.0, 1.0]])
 
 
@@ -235,7 +262,7 @@ def log_se3(T: np.ndarray) -> np.ndarray:
     w3 = _floats3(w)
     theta = math.sqrt(w3[0] ** 2 + w3[1] ** 2 + w3[2] ** 2)
     p = T[:3, 3].tolist()
-    v = _mat3_vec(_quadratic(w3, -0.5, _jinv_coef(theta)), (p[0], p[1], p[2]))
+    v = _mat3_vec(_quadratic(w3, -0.5, _coef("e", theta)), (p[0], p[1], p[2]))
     return np.array([*w3, *v])
 
 
@@ -243,14 +270,14 @@ def left_jacobian_so3(w: np.ndarray) -> np.ndarray:
     """J_l(ω) = Σ [ω]ᵏ/(k+1)! = I + ((1−cosθ)/θ²)[ω] + ((θ−sinθ)/θ³)[ω]²."""
     w3 = _floats3(w)
     theta = math.sqrt(w3[0] ** 2 + w3[1] ** 2 + w3[2] ** 2)
-    return np.array(_quadratic(w3, _f(2, theta), _f(3, theta))).reshape(3, 3)
+    return np.array(_quadratic(w3, _coef("f2", theta), _coef("f3", theta))).reshape(3, 3)
 
 
 def left_jacobian_so3_inv(w: np.ndarray) -> np.ndarray:
     """J_l(ω)⁻¹ = I − ½[ω] + (1/θ² − cot(θ/2)/(2θ))[ω]² (defined for θ < 2π)."""
     w3 = _floats3(w)
     theta = math.sqrt(w3[0] ** 2 + w3[1] ** 2 + w3[2] ** 2)
-    return np.array(_quadratic(w3, -0.5, _jinv_coef(theta))).reshape(3, 3)
+    return np.array(_quadratic(w3, -0.5, _coef("e", theta))).reshape(3, 3)
 
 
 def _q_block(w: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -269,7 +296,7 @@ def _q_from(W: np.ndarray, Vs: np.ndarray, WW: np.ndarray, theta: float) -> np.n
     """:func:`_q_block` from [ω], [v], [ω]² and θ = ‖ω‖ (shared with the caller's J(ω) or J(ω)⁻¹)."""
     WV, VW = W @ Vs, Vs @ W
     WVW = WV @ W
-    f3, f4, f5 = _f(3, theta), _f(4, theta), _f(5, theta)
+    f3, f4, f5 = _coef("f3", theta), _coef("f4", theta), _coef("f5", theta)
     return (
         0.5 * Vs
         + f3 * (WV + VW + WVW)
@@ -294,7 +321,7 @@ def left_jacobian_se3_inv(X: np.ndarray) -> np.ndarray:
     theta = math.sqrt(float(w @ w))
     W = skew(w)
     WW = W @ W
-    Ji = _I3 - 0.5 * W + _jinv_coef(theta) * WW
+    Ji = _I3 - 0.5 * W + _coef("e", theta) * WW
     out = np.zeros((6, 6))
     out[:3, :3] = Ji
     out[3:, 3:] = Ji

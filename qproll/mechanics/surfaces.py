@@ -33,6 +33,7 @@ __all__ = [
     "curvature_form",
     "metric",
     "shape_operator_world",
+    "surface_kind",
     "torsion_form",
 ]
 
@@ -367,6 +368,19 @@ class Ellipsoid(ImplicitSurface):
             if abs(step) <= 1e-15 * max(1.0, abs(t)):
                 break
         return a2 * c / (a2 + t)
+
+
+_KINDS = {Plane: "plane", Sphere: "sphere", Cylinder: "cylinder", Ellipsoid: "ellipsoid"}
+
+
+def surface_kind(surface: Surface) -> str:
+    """The closed-form kind of a surface: "plane", "sphere", "cylinder" or "ellipsoid" for exactly those
+    classes, "given" for anything else.
+
+    The exact type decides, not ``isinstance``: a subclass may override the shape operator or the usable
+    margin, so only the class itself may be replaced by its closed forms (as the compiled assembly does).
+    """
+    return _KINDS.get(type(surface), "given")
 
 
 @dataclass(frozen=True)

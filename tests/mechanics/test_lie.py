@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from decimal import Context, Decimal, localcontext
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -176,3 +179,64 @@ def test_left_jacobian_closed_form_vs_series_random(X, scale):
     assert np.abs(lie.left_jacobian_se3_inv(X) @ J - np.eye(6)).max() < JL_TOL * max(
         1.0, np.abs(J).max() ** 2
     )
+
+
+# --- the coefficient tables and their switch point ------------------------------------------------------
+
+_DEC_TOL = Decimal(10) ** -70
+
+
+def _dec_sin_cos(x: Decimal) -> tuple[Decimal, Decimal]:
+    """sin x, cos x by their Taylor series (in the caller's decimal context)."""
+    s, c, term, k = Decimal(0), Decimal(0), Decimal(1), 0
+    while abs(term) >= _DEC_TOL:
+        if k % 4 == 0:
+            c += term
+        elif k % 4 == 1:
+            s += term
+        elif k % 4 == 2:
+            c -= term
+        else:
+            s -= term
+        k += 1
+        term = term * x / k
+    return s, c
+
+
+def exact_coefficient(name: str, theta: float) -> float:
+    """f_n(θ) by its full Taylor series, e(θ) = 1/θ² − cot(θ/2)/(2θ) by its closed form, both in 60-digit
+    decimals (their cancellation costs a few of the 60 digits, not of the 16 that are compared)."""
+    with localcontext(Context(prec=60)):
+        t = Decimal(theta)
+        if name == "e":
+            s, c = _dec_sin_cos(t / 2)
+            return float(1 / t**2 - c / (2 * t * s))
+        n = int(name[1])
+        total, k, term = Decimal(0), 0, Decimal(1)
+        while abs(term) >= _DEC_TOL:
+            term = (-1) ** k * t ** (2 * k) / Decimal(math.factorial(2 * k + n))
+            total += term
+            k += 1
+        return float(total)
+
+
+# relative accuracy of the closed forms from the switch point up; f₄, f₅ and e still cancel there
+CLOSED_FORM_RTOL = {"f1": 6e-16, "f2": 6e-16, "f3": 6e-16, "f4": 1e-14, "f5": 1e-14, "e": 1e-14}
+SERIES_RTOL = 4e-16
+
+
+@pytest.mark.parametrize("name", sorted(lie.SERIES))
+def test_coefficients_on_both_sides_of_the_switch_point(name):
+    """Each coefficient as the numpy functions evaluate it (series below SERIES_BELOW, closed form from it
+    up) against the exact value, close to the switch point on both sides and across (0, 3]; and the
+    truncated series is still exact to rounding at the switch point."""
+    s0 = lie.SERIES_BELOW
+    near = s0 * (1.0 + np.array([-1e-3, -1e-9, -1e-15, 0.0, 1e-15, 1e-9, 1e-3]))
+    thetas = np.concatenate([near, np.geomspace(1e-8, 3.0, 60)])
+    for theta in thetas:
+        exact = exact_coefficient(name, theta)
+        got = lie._coef(name, theta)
+        rtol = SERIES_RTOL if theta < s0 else CLOSED_FORM_RTOL[name]
+        assert abs(got - exact) <= rtol * abs(exact), f"{name}({theta!r}): {got!r} vs {exact!r}"
+    at_switch = exact_coefficient(name, s0)
+    assert abs(lie.series(name, s0 * s0) - at_switch) <= SERIES_RTOL * abs(at_switch)

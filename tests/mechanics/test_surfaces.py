@@ -20,6 +20,7 @@ from qproll.mechanics.surfaces import (
     curvature_form,
     metric,
     shape_operator_world,
+    surface_kind,
     torsion_form,
 )
 
@@ -212,3 +213,22 @@ def test_ellipsoid_matches_generic_implicit_search(rng):
         if e.phi(c) < 0.2:  # the generic search is meant for points outside or near the surface
             continue
         assert np.allclose(e.closest_point(c), generic.closest_point(c), atol=1e-12)
+
+
+def test_surface_kind_is_decided_by_the_exact_class():
+    """A subclass may change the shape operator, so only the class itself gets its closed-form kind."""
+
+    class FlatterSphere(Sphere):
+        def shape_operator(self, q_o: np.ndarray) -> np.ndarray:
+            return 0.5 * super().shape_operator(q_o)
+
+    class BandedEllipsoid(Ellipsoid):
+        pass
+
+    assert surface_kind(Plane()) == "plane"
+    assert surface_kind(Sphere(0.04)) == "sphere"
+    assert surface_kind(Cylinder(0.03, -0.01, 0.01)) == "cylinder"
+    assert surface_kind(Ellipsoid(np.array([0.05, 0.04, 0.03]))) == "ellipsoid"
+    assert surface_kind(FlatterSphere(0.04)) == "given"
+    assert surface_kind(BandedEllipsoid(np.array([0.05, 0.04, 0.03]))) == "given"
+    assert surface_kind(torus()) == "given"

@@ -27,11 +27,12 @@ from qproll import _codegen_cache
 from qproll.control.qp import assembly, limits, params, physics_sx, rows, symbols, tasks
 from qproll.control.qp.data import QPData
 from qproll.control.qp.params import ParamLayout, Params
+from qproll.mechanics import contact, lie
 
 __all__ = ["CompiledAssembler", "build_function", "compile_function", "make_assembler"]
 
 # everything the generated code depends on, the parameter layout included
-_SOURCES = (assembly, limits, params, physics_sx, rows, symbols, tasks, sys.modules[__name__])
+_SOURCES = (assembly, limits, params, physics_sx, rows, symbols, tasks, lie, contact, sys.modules[__name__])
 _CFLAGS = ("-O2", "-fPIC", "-shared")
 _COMPILE_TIMEOUT_S = 900.0  # -O2 on the whole condensed QP: tens of seconds on a loaded 2-core machine
 

@@ -10,8 +10,9 @@ to 1e-12 on random states.
 Ω_f&o is not formed. Per finger the rolling rows give V_f = T ω_f + U V_o with T = [I; [p]],
 U = [[0, 0], [−[p], I]]; the pure-force rows (3×3, A_r = Q_f T) then give ω_f = a V_a + b V_o; the six
 object rows become L [ζ; λ̇] = Σ E_i V_ai + Ḟ with L = [(Σ K(Tb + U) − W_g) S, −N] (6×6), solved
-symbolically. The exponential-map coefficients are power series (accurate to machine precision for
-flexure rotations below 1 rad, the range the flexure limit keeps them in).
+symbolically. The exponential-map coefficients, the tangent-basis rule and W(F) are those of
+:mod:`qproll.mechanics` (the coefficients by lie's one set of series tables and one switch point to the
+closed forms), so both paths are exact to rounding at any flexure rotation.
 """
 
 from __future__ import annotations
@@ -22,38 +23,18 @@ import casadi as ca
 import numpy as np
 
 from qproll.control.qp.params import Params
-from qproll.control.qp.rows import skew
-from qproll.control.qp.symbols import Sym, atan2, fabs, fmax, fmin, if_else, sqrt, to_sx
+from qproll.control.qp.symbols import Sym, atan2, cos, fabs, fmax, fmin, if_else, sin, sqrt, to_sx
+from qproll.mechanics.contact import TANGENT_SEED_SWITCH, basis_from_seed
+from qproll.mechanics.lie import SERIES_BELOW, closed_form, series, skew, vee3, wrench_matrix
+from qproll.mechanics.surfaces import surface_kind
 
-__all__ = ["fill_physics"]
-
-_N_SERIES = 11
-_F1 = [(-1.0) ** k / math.factorial(2 * k + 1) for k in range(_N_SERIES)]  # sinθ/θ
-_F2 = [(-1.0) ** k / math.factorial(2 * k + 2) for k in range(_N_SERIES)]  # (1 − cosθ)/θ²
-_F3 = [(-1.0) ** k / math.factorial(2 * k + 3) for k in range(_N_SERIES)]  # (θ − sinθ)/θ³
-# (1 − (θ/2)cot(θ/2))/θ² (the [ω]² coefficient of J_l⁻¹ on SO(3)), Bernoulli numbers B_2 … B_20
-_BERNOULLI = [
-    1 / 6,
-    -1 / 30,
-    1 / 42,
-    -1 / 30,
-    5 / 66,
-    -691 / 2730,
-    7 / 6,
-    -3617 / 510,
-    43867 / 798,
-    -174611 / 330,
-]
-_E = [-((-1.0) ** n) * b / math.factorial(2 * n) for n, b in enumerate(_BERNOULLI, start=1)]
-_F4 = [(-1.0) ** k / math.factorial(2 * k + 4) for k in range(_N_SERIES)]  # (θ²/2 + cosθ − 1)/θ⁴
-_F5 = [(-1.0) ** k / math.factorial(2 * k + 5) for k in range(_N_SERIES)]  # (sinθ − θ + θ³/6)/θ⁵
+__all__ = ["fill_physics", "surface_parameters"]
 
 
-def _series(coef: list[float], t2):
-    acc = 0.0
-    for c in reversed(coef):
-        acc = acc * t2 + c
-    return acc
+def _coef(name: str, theta, t2):
+    """The coefficient ``name`` of :data:`qproll.mechanics.lie.SERIES` at θ (t2 = θ²) by lie's rule: its
+    series below :data:`~qproll.mechanics.lie.SERIES_BELOW`, its closed form above."""
+    return if_else(to_sx(theta) < SERIES_BELOW, series(name, t2), closed_form(name, theta, sin, cos))
 
 
 def _eye(n: int) -> np.ndarray:
@@ -63,16 +44,13 @@ def _eye(n: int) -> np.ndarray:
     return out
 
 
-def _vee(S: np.ndarray) -> np.ndarray:
-    return 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]], dtype=object)
-
-
 def exp_se3(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R, p) = exp(X) for a small twist X = (ω, v) (series; exact to rounding below ~2 rad)."""
+    """(R, p) = exp(X) for a twist X = (ω, v): the formulas of :func:`qproll.mechanics.lie.exp_se3`."""
     W = skew(X[:3])
     W2 = W @ W
     t2 = X[:3] @ X[:3]
-    f1, f2, f3 = _series(_F1, t2), _series(_F2, t2), _series(_F3, t2)
+    theta = sqrt(t2)
+    f1, f2, f3 = _coef("f1", theta, t2), _coef("f2", theta, t2), _coef("f3", theta, t2)
     R = _eye(3) + f1 * W + f2 * W2
     p = (_eye(3) + f2 * W + f3 * W2) @ X[3:]
     return R, p
@@ -92,32 +70,34 @@ def desired_twist(P: Params) -> np.ndarray:
 
 def log_se3(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     """X = (ω, v) = log(T)^∨ for a rotation R below π/2: ω = vee(R) θ/sinθ, v = J_l(ω)⁻¹ t."""
-    s_vec = _vee(R)
+    s_vec = vee3(R)
     s = sqrt(s_vec @ s_vec)
     c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
     theta = atan2(s, c)
-    w = s_vec * (1.0 / _series(_F1, theta * theta))
+    w = s_vec * (1.0 / _coef("f1", theta, theta * theta))
     W = skew(w)
-    Jinv = _eye(3) - 0.5 * W + _series(_E, w @ w) * (W @ W)
+    t2 = w @ w
+    Jinv = _eye(3) - 0.5 * W + _coef("e", sqrt(t2), t2) * (W @ W)
     return np.concatenate([w, Jinv @ t])
 
 
 def left_jacobian_inv(X: np.ndarray) -> np.ndarray:
     """J_l(X)⁻¹ = [[J⁻¹, 0], [−J⁻¹QJ⁻¹, J⁻¹]] (mechanics.md §1.1; the closed forms of
-    :func:`qproll.mechanics.lie.left_jacobian_se3_inv` with their coefficients as series in θ²)."""
+    :func:`qproll.mechanics.lie.left_jacobian_se3_inv`)."""
     w, v = X[:3], X[3:]
     t2 = w @ w
+    theta = sqrt(t2)
     W, Vs = skew(w), skew(v)
     WV, VW, WW = W @ Vs, Vs @ W, W @ W
     WVW = WV @ W
-    f3, f4, f5 = _series(_F3, t2), _series(_F4, t2), _series(_F5, t2)
+    f3, f4, f5 = _coef("f3", theta, t2), _coef("f4", theta, t2), _coef("f5", theta, t2)
     Q = (
         0.5 * Vs
         + f3 * (WV + VW + WVW)
         + f4 * (WW @ Vs + VW @ W - 3.0 * WVW)
         + (0.5 * (f4 - 3.0 * f5)) * (WVW @ W + WW @ VW)
     )
-    Ji = _eye(3) - 0.5 * W + _series(_E, t2) * WW
+    Ji = _eye(3) - 0.5 * W + _coef("e", theta, t2) * WW
     out = np.zeros((6, 6), dtype=object)
     out[:3, :3] = Ji
     out[3:, 3:] = Ji
@@ -133,25 +113,12 @@ def _Ad(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return A
 
 
-def _wrench_matrix(F: np.ndarray) -> np.ndarray:
-    A = np.zeros((6, 6), dtype=object)
-    f = skew(F[3:])
-    A[:3, :3] = skew(F[:3])
-    A[:3, 3:] = f
-    A[3:, :3] = f
-    return A
-
-
 def tangent_basis(n: np.ndarray) -> np.ndarray:
-    """[t₁ t₂] ⟂ n with t₁ × t₂ = n, by the rule of :func:`qproll.mechanics.contact.tangent_basis`."""
-    pick_x = to_sx(fabs(n[0])) < 0.9
-    a = np.array([if_else(pick_x, 1.0, 0.0), if_else(pick_x, 0.0, 1.0), 0.0], dtype=object)
-    t1 = a - (a @ n) * n
-    t1 = t1 * (1.0 / sqrt(t1 @ t1))
-    t2 = skew(n) @ t1
-    B = np.zeros((3, 2), dtype=object)
-    B[:, 0], B[:, 1] = t1, t2
-    return B
+    """[t₁ t₂] ⟂ n with t₁ × t₂ = n: the seed of :func:`qproll.mechanics.contact.tangent_basis`, chosen by
+    a symbolic branch, through the same :func:`~qproll.mechanics.contact.basis_from_seed`."""
+    pick_x = to_sx(fabs(n[0])) < TANGENT_SEED_SWITCH
+    seed = (if_else(pick_x, 1.0, 0.0), if_else(pick_x, 0.0, 1.0), 0.0)
+    return basis_from_seed(n, seed, sqrt)
 
 
 def _inv2(A: np.ndarray) -> np.ndarray:
@@ -179,27 +146,61 @@ def _solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return _from_sx(ca.solve(to_sx_matrix(A), to_sx_matrix(B)))
 
 
-def surface_fields(P: Params, i: int, p: np.ndarray) -> None:
-    """S_o (world), the usable margin g and R_o∇g at contact point p, for the surface kinds of
-    :mod:`qproll.mechanics.surfaces` that have closed forms (Cylinder, Sphere); the same formulas."""
-    R_o, t_o = P.T_wo[:3, :3], P.T_wo[:3, 3]
+def surface_parameters(surface) -> tuple[float, float, float]:
+    """The constants ``P.surf`` that :func:`surface_fields` reads, by
+    :func:`~qproll.mechanics.surfaces.surface_kind`: cylinder (R, z_min, z_max), sphere (R, 0, 0),
+    ellipsoid (a₁, a₂, a₃) [m]; zeros for a plane and for a given surface (they read none)."""
+    kind = surface_kind(surface)
+    if kind == "cylinder":
+        return (surface.radius_m, surface.z_min_m, surface.z_max_m)
+    if kind == "sphere":
+        return (surface.radius_m, 0.0, 0.0)
+    if kind == "ellipsoid":
+        a1, a2, a3 = surface.semi_axes_m.tolist()
+        return (a1, a2, a3)
+    return (0.0, 0.0, 0.0)
+
+
+def surface_fields(kind: str, surf: np.ndarray, T_wo: np.ndarray, p: np.ndarray) -> tuple:
+    """(S_o (world) [1/m], the usable margin g [m], R_o∇g) at the contact point p, for a surface of
+    ``kind`` (:func:`~qproll.mechanics.surfaces.surface_kind`) with the constants ``surf`` of
+    :func:`surface_parameters`: the formulas of that class's ``shape_operator`` and ``usable_margin``.
+
+    Raises:
+        ValueError: ``kind`` has no closed form here ("given": S_o and g are inputs).
+    """
+    g, grad_w = math.inf, np.zeros(3, dtype=object)
+    if kind == "plane":
+        return np.zeros((3, 3), dtype=object), g, grad_w
+    R_o, t_o = T_wo[:3, :3], T_wo[:3, 3]
     q = R_o.T @ (p - t_o)
-    R = P.surf[0]
-    if P.sizes.surface == "cylinder":
+    if kind == "cylinder":
         d = sqrt(q[0] * q[0] + q[1] * q[1])
         n_o = np.array([q[0] / d, q[1] / d, 0], dtype=object)
         S_b = _eye(3) - np.outer(n_o, n_o)
         S_b[2, 2] = 0
-        lo, hi = q[2] - P.surf[1], P.surf[2] - q[2]
+        S_b = S_b * (1.0 / surf[0])
+        lo, hi = q[2] - surf[1], surf[2] - q[2]
         low_side = to_sx(lo) <= to_sx(hi)
-        P.g_surf[i] = if_else(low_side, lo, hi)
-        P.gradg_w[i] = R_o[:, 2] * if_else(low_side, 1.0, -1.0)
-    else:  # sphere
+        g = if_else(low_side, lo, hi)
+        grad_w = R_o[:, 2] * if_else(low_side, 1.0, -1.0)
+    elif kind == "sphere":
         n_o = q * (1.0 / sqrt(q @ q))
-        S_b = _eye(3) - np.outer(n_o, n_o)
-        P.g_surf[i] = math.inf
-        P.gradg_w[i] = 0
-    P.S_o[i] = R_o @ (S_b * (1.0 / R)) @ R_o.T
+        S_b = (_eye(3) - np.outer(n_o, n_o)) * (1.0 / surf[0])
+    elif kind == "ellipsoid":
+        # φ = Σ q_j²/a_j² − 1: ∇φ = 2q/a², ∇²φ = diag(2/a²), S = P∇²φP/‖∇φ‖ with P = I − nnᵀ
+        two_inv2 = [2.0 * (1.0 / (a * a)) for a in surf[:3]]
+        grad = np.array([two_inv2[j] * q[j] for j in range(3)], dtype=object)
+        gn = sqrt(grad @ grad)
+        n_o = grad / gn
+        Pm = _eye(3) - np.outer(n_o, n_o)
+        H = np.zeros((3, 3), dtype=object)
+        for j in range(3):
+            H[j, j] = two_inv2[j]
+        S_b = Pm @ H @ Pm / gn
+    else:
+        raise ValueError(f"the compiled assembly has no closed form for the surface kind {kind!r}")
+    return R_o @ S_b @ R_o.T, g, grad_w
 
 
 def joint_bounds(P: Params) -> tuple[np.ndarray, np.ndarray, object]:
@@ -256,10 +257,10 @@ def fill_physics(P: Params) -> np.ndarray:
         f = Ra @ P.F_a[i, 3:]
         m = Ra @ P.F_a[i, :3] + skew(pa) @ f
         F = np.concatenate([m, f])
-        W = _wrench_matrix(F)
+        W = wrench_matrix(F)
         # rolling map C = −B A⁻¹ Bᵀ [n], A = Bᵀ(S_o + S_f)B
         if s.surface != "given":
-            surface_fields(P, i, p)
+            P.S_o[i], P.g_surf[i], P.gradg_w[i] = surface_fields(s.surface, P.surf, P.T_wo, p)
         B = tangent_basis(nrm)
         S_f = (I3 - np.outer(nrm, nrm)) * (1.0 / P.radius[i])
         A = B.T @ (P.S_o[i] + S_f) @ B

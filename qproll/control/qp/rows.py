@@ -11,22 +11,14 @@ from __future__ import annotations
 import numpy as np
 
 from qproll.control.qp.params import Params
+from qproll.mechanics.lie import skew
 
-__all__ = ["fdot_force", "lambda_n", "lambda_n_rate", "normal_rate", "omega_rel", "skew", "zeros"]
+__all__ = ["fdot_force", "lambda_n", "lambda_n_rate", "normal_rate", "omega_rel", "zeros"]
 
 
 def zeros(P: Params, shape: tuple[int, ...]) -> np.ndarray:
     """A zero array of the parameters' element type."""
     return np.zeros(shape, dtype=P.flat.dtype)
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """[v] for a 3-vector of either element type."""
-    out = np.zeros((3, 3), dtype=v.dtype)
-    out[0, 1], out[0, 2] = -v[2], v[1]
-    out[1, 0], out[1, 2] = v[2], -v[0]
-    out[2, 0], out[2, 1] = -v[1], v[0]
-    return out
 
 
 def omega_rel(P: Params, i: int, coef: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-__all__ = ["Sym", "atan2", "fabs", "fmax", "fmin", "if_else", "sqrt", "to_sx"]
+__all__ = ["Sym", "atan2", "cos", "fabs", "fmax", "fmin", "if_else", "sin", "sqrt", "to_sx"]
 
 
 def _sx(v):
@@ -70,6 +70,11 @@ class Sym:
             return Sym(o / self.x)
         return NotImplemented
 
+    def __pow__(self, o):
+        if isinstance(o, (int, float)):
+            return Sym(self.x**o)
+        return NotImplemented
+
     def __neg__(self):
         return Sym(-self.x)
 
@@ -78,29 +83,45 @@ class Sym:
 
 
 def to_sx(v) -> ca.SX:
-    """A Sym or a number as an SX scalar."""
-    return v.x if isinstance(v, Sym) else ca.SX(float(v))
+    """A Sym, an SX scalar or a number as an SX scalar."""
+    if isinstance(v, Sym):
+        return v.x
+    return v if isinstance(v, ca.SX) else ca.SX(float(v))
+
+
+def _like(x: ca.SX, *args):
+    """``x`` as its arguments are: a plain SX scalar where one of them is (code that traces over SX
+    elements directly, such as sim's tactile formation through physics_sx.exp_se3), else a Sym."""
+    return x if any(isinstance(a, ca.SX) for a in args) else Sym(x)
 
 
 def sqrt(v):
-    return Sym(ca.sqrt(to_sx(v)))
+    return _like(ca.sqrt(to_sx(v)), v)
+
+
+def sin(v):
+    return _like(ca.sin(to_sx(v)), v)
+
+
+def cos(v):
+    return _like(ca.cos(to_sx(v)), v)
 
 
 def atan2(y, x):
-    return Sym(ca.atan2(to_sx(y), to_sx(x)))
+    return _like(ca.atan2(to_sx(y), to_sx(x)), y, x)
 
 
 def fabs(v):
-    return Sym(ca.fabs(to_sx(v)))
+    return _like(ca.fabs(to_sx(v)), v)
 
 
 def if_else(cond, a, b):
-    return Sym(ca.if_else(cond, to_sx(a), to_sx(b)))
+    return _like(ca.if_else(cond, to_sx(a), to_sx(b)), a, b)
 
 
 def fmax(a, b):
-    return Sym(ca.fmax(to_sx(a), to_sx(b)))
+    return _like(ca.fmax(to_sx(a), to_sx(b)), a, b)
 
 
 def fmin(a, b):
-    return Sym(ca.fmin(to_sx(a), to_sx(b)))
+    return _like(ca.fmin(to_sx(a), to_sx(b)), a, b)
