@@ -136,10 +136,6 @@ class RateSystem:
         """Object degrees of freedom (6 for a free object)."""
         return self.S.shape[1]
 
-    def vf_cols(self, i: int) -> slice:
-        """Columns of V_fi."""
-        return slice(6 * i, 6 * i + 6)
-
     @property
     def zeta_cols(self) -> slice:
         """Columns of ζ (V_o = Sζ)."""
@@ -149,12 +145,6 @@ class RateSystem:
     def lambda_cols(self) -> slice:
         """Columns of λ̇ (support-wrench rate coordinates)."""
         return slice(6 * self.n_fingers + self.k, 6 * self.n_fingers + 6)
-
-    def pure_force_rows(self, i: int) -> slice:
-        return slice(6 * i, 6 * i + 3)
-
-    def rolling_rows(self, i: int) -> slice:
-        return slice(6 * i + 3, 6 * i + 6)
 
     @property
     def object_rows(self) -> slice:

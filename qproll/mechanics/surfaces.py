@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from qproll.mechanics.errors import ContactError, InvalidInputError, require_finite, require_pose
+from qproll.mechanics.errors import ContactError, InvalidInputError, require_finite
 
 __all__ = [
     "Cylinder",
@@ -433,7 +433,3 @@ class Fingertip:
     def cap_margin(self, nu_f: np.ndarray) -> float:
         """a_f·ν − cos γ_max: nonnegative when the contact is on the sensed cap."""
         return float(self._axis @ nu_f) - math.cos(self.cap_half_angle_rad)
-
-    def check_pose(self, T_wf: np.ndarray, finger: int | None = None) -> np.ndarray:
-        """Validate a fingertip pose (finite, orthonormal rotation)."""
-        return require_pose(T_wf, "fingertip pose T_wf", finger)
