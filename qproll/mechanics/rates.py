@@ -16,7 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qproll.mechanics.contact import rolling_map
+from qproll.mechanics.contact import (
+    contact_point_rate,
+    fingertip_location_rate,
+    normal_rate,
+    object_location_rate,
+    rolling_map,
+)
 from qproll.mechanics.errors import InvalidInputError, SingularGraspError, require_finite
 from qproll.mechanics.grasp import GraspState
 from qproll.mechanics.lie import Ad, inv_pose, left_jacobian_se3_inv, log_se3, skew, wrench_matrix
@@ -299,11 +305,11 @@ def forward_rates(
     R_o = state.T_wo[:3, :3]
     for i, t in enumerate(sys_.terms):
         Fdots[i] = (t.K - t.W) @ Va2[i] - t.K @ V_f[i]
-        u = t.C @ (V_f[i, :3] - V_o[:3])
-        pd[i] = V_o[3:] + np.cross(V_o[:3], t.p) + u
-        nd[i] = np.cross(V_o[:3], t.n) + t.S_o @ u
-        qo[i] = R_o.T @ u
-        qf[i] = state.fingers[i].T_wf[:3, :3].T @ u
+        omega_f = V_f[i, :3]
+        pd[i] = contact_point_rate(t.p, t.C, V_o, omega_f)
+        nd[i] = normal_rate(t.n, t.S_o, t.C, V_o, omega_f)
+        qo[i] = object_location_rate(R_o, t.C, omega_f - V_o[:3])
+        qf[i] = fingertip_location_rate(state.fingers[i].T_wf[:3, :3], t.C, omega_f - V_o[:3])
     Fsup = sys_.N @ lam
     Fext = Fsup + Fd if sys_.k < 6 else Fd
     return Rates(V_o, zeta, V_f, Fdots, lam, Fsup, Fext, pd, nd, qo, qf, smin, singular)
