@@ -20,12 +20,10 @@ from __future__ import annotations
 import numpy as np
 
 from qproll.apps.bench_solvers.qpset import QPSet
+from qproll.mechanics.grasp import GRAVITY_W
+from qproll.mechanics.lie import Ad, make_pose, skew, wrench_matrix
 
 __all__ = ["synthetic_sequence"]
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -52,7 +50,6 @@ def synthetic_sequence(
     kt, kr = 2000.0, 5.0
     rho_c = 1.0 / (1.0 / R + 1.0 / r)
     mu_c = mu * np.cos(np.pi / 4)
-    g = np.array([0.0, 0.0, -9.81])
     w_V, w_f, k_f, f_star, rho, eps = 1.0, 1e-4, 20.0, 3.0, 1e-3, 1e-6
     thd_max, f_min, f_max, cos_cap = 2.0, 0.5, 8.0, np.cos(np.deg2rad(40.0))
     K0 = np.diag([kr, kr, kr, kt, kt, kt])
@@ -88,10 +85,10 @@ def synthetic_sequence(
         Pk[i_vo : i_vo + 6, i_vo : i_vo + 6] += 2 * w_V * np.eye(6)
         qk[i_vo : i_vo + 6] -= 2 * w_V * V_star
         c_com = np.array([0.002 * np.sin(t), 0.0, 0.003])
-        mg = m_obj * g
+        mg = m_obj * GRAVITY_W
         W_g = np.zeros((6, 6))
-        W_g[:3, :3] = _skew(mg) @ _skew(c_com)
-        W_g[:3, 3:] = -_skew(mg)
+        W_g[:3, :3] = skew(mg) @ skew(c_com)
+        W_g[:3, 3:] = -skew(mg)
         Ak = np.zeros((m_eq, n))
         Ck = np.zeros((m_in, n))
         lk, uk = np.full(m_in, -np.inf), np.full(m_in, np.inf)
@@ -106,13 +103,13 @@ def synthetic_sequence(
             lam_N = f_star + 1.5 * drift[2, i]
             f = -lam_N * nrm + lam_N * 0.345 * (drift[3, i] * t1 + drift[4, i] * t2)
             F = np.concatenate([np.cross(p, f), f])
-            W = np.block([[_skew(F[:3]), _skew(F[3:])], [_skew(F[3:]), np.zeros((3, 3))]])
+            W = wrench_matrix(F)
             c_tip = p + r * nrm
-            Ad = np.block([[np.eye(3), np.zeros((3, 3))], [_skew(-c_tip), np.eye(3)]])
-            K = Ad.T @ K0 @ Ad
-            Cm = -rho_c * _skew(nrm)
-            Pm = np.hstack([np.eye(3), -_skew(p)])
-            Gm = np.hstack([-_skew(p), np.eye(3)])
+            Ad_tip = Ad(make_pose(np.eye(3), -c_tip))
+            K = Ad_tip.T @ K0 @ Ad_tip
+            Cm = -rho_c * skew(nrm)
+            Pm = np.hstack([np.eye(3), -skew(p)])
+            Gm = np.hstack([-skew(p), np.eye(3)])
             # finger Jacobian: hinge axes drifting slowly, at points along the finger towards the tip
             J = np.zeros((6, 3))
             for j in range(3):
@@ -127,9 +124,9 @@ def synthetic_sequence(
             row += 6
             # E3: P Ḟ + [f](G V_o + C(ω_f − ω_o)) = 0
             Ak[row : row + 3, fd : fd + 6] = Pm
-            Ak[row : row + 3, i_vo : i_vo + 6] = _skew(f) @ Gm
-            Ak[row : row + 3, i_vo : i_vo + 3] -= _skew(f) @ Cm
-            Ak[row : row + 3, vf : vf + 3] = _skew(f) @ Cm
+            Ak[row : row + 3, i_vo : i_vo + 6] = skew(f) @ Gm
+            Ak[row : row + 3, i_vo : i_vo + 3] -= skew(f) @ Cm
+            Ak[row : row + 3, vf : vf + 3] = skew(f) @ Cm
             row += 3
             # E4: G (V_f − V_o) = 0
             Ak[row : row + 3, vf : vf + 6] = Gm
