@@ -29,7 +29,7 @@ import numpy as np
 from qproll.mechanics.contact import tangent_basis
 from qproll.mechanics.errors import InvalidInputError, QprollError, require_pose, require_shape
 from qproll.mechanics.flexure import spring_wrench
-from qproll.mechanics.grasp import EnvironmentJoint, FingerState, GraspState, _per_finger
+from qproll.mechanics.grasp import EnvironmentJoint, FingerState, GraspState, ObjectLoad, _per_finger
 from qproll.mechanics.lie import Ad, exp_se3, exp_so3, inv_pose, left_jacobian_se3, skew, wrench_matrix
 from qproll.mechanics.surfaces import Fingertip, Surface, contact_on_object
 
@@ -134,13 +134,8 @@ def anchors_for_grip(
     K_list: Sequence[np.ndarray] | np.ndarray,
     T_af0_list: Sequence[np.ndarray] | np.ndarray,
     normal_force_N: float | Sequence[float],
-    mass_kg: float = 0.0,
-    com_o: np.ndarray | None = None,
-    gravity_w: np.ndarray | None = None,
-    env: EnvironmentJoint | None = None,
-    F_ext: np.ndarray | None = None,
-    F_axis: np.ndarray | None = None,
     nu_f_list: Sequence[np.ndarray] | None = None,
+    **load: float | np.ndarray | EnvironmentJoint | None,
 ) -> GraspState:
     """Anchor placements for which a grasp with the given contacts and grip force is in equilibrium.
 
@@ -151,17 +146,23 @@ def anchors_for_grip(
     only the joint directions Sᵀ(ΣF + F_g + F_axis) = 0 need balancing and the support takes the rest.
     The anchor is then placed so that the flexure law produces exactly that wrench.
 
+    Args:
+        load: the object's weight, joint and given wrench, as the fields of :class:`ObjectLoad`
+            (mass_kg, com_o, gravity_w, env, F_ext, F_axis).
+
     Returns the :class:`GraspState` (F_con from the flexure law, F_ext the balancing environment wrench).
+
+    Raises:
+        EquilibriumError: no flexure rest pose gives a finger's wrench (deflection too large).
     """
-    env = EnvironmentJoint() if env is None else env
+    obj = ObjectLoad(**load)
+    env = obj.env
     T_wo = require_pose(T_wo, "object pose T_wo")
     n = len(q_o_list)
     tips = _per_finger(fingertips, n, "fingertips")
     Ks = _per_finger(K_list, n, "K_list")
     T_af0s = _per_finger(T_af0_list, n, "T_af0_list")
     fN = np.broadcast_to(np.asarray(normal_force_N, dtype=float), (n,))
-    com_o = np.zeros(3) if com_o is None else require_shape(com_o, (3,), "com_o")
-    g = np.array([0.0, 0.0, -9.81]) if gravity_w is None else require_shape(gravity_w, (3,), "gravity_w")
     R_o, t_o = T_wo[:3, :3], T_wo[:3, 3]
     ps, ns = [], []
     for i, q in enumerate(q_o_list):
@@ -173,15 +174,9 @@ def anchors_for_grip(
     for i in range(n):
         G[:3, 3 * i : 3 * i + 3] = skew(ps[i])
         G[3:, 3 * i : 3 * i + 3] = np.eye(3)
-    mg = mass_kg * g
-    c_w = R_o @ com_o + t_o
-    F_g = np.concatenate([np.cross(c_w, mg), mg])
-    if env.kind == "free":
-        F_e = np.zeros(6) if F_ext is None else require_shape(F_ext, (6,), "F_ext")
-        imbalance, A = G @ f.reshape(-1) + F_g + F_e, G
-    else:
-        F_ax = np.zeros(6) if F_axis is None else require_shape(F_axis, (6,), "F_axis")
-        imbalance, A = env.S.T @ (G @ f.reshape(-1) + F_g + F_ax), env.S.T @ G
+    # only the joint directions need balancing (all six for a free object, S = I₆)
+    imbalance = env.S.T @ (G @ f.reshape(-1) + obj.F_g(T_wo) + obj.F_given)
+    A = env.S.T @ G
     if A.shape[0]:
         f = f - (np.linalg.pinv(A) @ imbalance).reshape(n, 3)
     T_wa_list, T_wf_list = [], []
@@ -209,7 +204,7 @@ def anchors_for_grip(
         )
         for i in range(n)
     ]
-    return GraspState(T_wo, surface, mass_kg, com_o, g, env, fingers, F_ext=None)
+    return GraspState(T_wo, surface, obj.mass_kg, obj.com_o, obj.gravity_w, env, fingers, F_ext=None)
 
 
 def static_equilibrium(
@@ -219,53 +214,37 @@ def static_equilibrium(
     T_af0_list: Sequence[np.ndarray] | np.ndarray,
     K_list: Sequence[np.ndarray] | np.ndarray,
     fingertips: Sequence[Fingertip] | Fingertip,
-    mass_kg: float = 0.0,
-    com_o: np.ndarray | None = None,
-    gravity_w: np.ndarray | None = None,
-    env: EnvironmentJoint | None = None,
-    F_ext: np.ndarray | None = None,
-    F_axis: np.ndarray | None = None,
     T_wf_guess: Sequence[np.ndarray] | None = None,
     nu_f_list: Sequence[np.ndarray] | None = None,
     reference: GraspState | None = None,
     tol: float = 1e-11,
     max_iter: int = 40,
+    **load: float | np.ndarray | EnvironmentJoint | None,
 ) -> EquilibriumResult:
     """Fingertip poses, object pose along its joint and support wrench in static equilibrium.
 
     Args:
         T_wo: object pose; the initial guess when the object can move (``env`` free, hinge, screw,
-            prismatic), the given pose when ``env.kind == "fixed"``.
-        env: environment joint (default free). The object moves as T_wo ← exp(Sζ)T_wo.
-        F_ext: for a free object, the given wrench of the environment on the object (default 0).
-        F_axis: with a joint, the given joint-axis wrench (default 0); the support adds Nλ.
+            prismatic), the given pose when ``env.kind == "fixed"``. The object moves as T_wo ← exp(Sζ)T_wo.
         T_wf_guess: initial fingertip poses (default: the flexure rest poses T_wa T_af0).
         nu_f_list: contact place on each dome, ν_i in {f} (default: where the guess has it).
         reference: a state to roll from without slip; replaces ``nu_f_list``.
         tol: convergence tolerance on the residual scaled to newtons (gaps × k_t, moments / r).
+        load: the object's weight, joint and given wrench, as the fields of :class:`ObjectLoad`
+            (mass_kg, com_o, gravity_w, env (default free), F_ext (free object), F_axis (with a joint;
+            the support adds Nλ)).
 
     Raises:
         EquilibriumError: no convergence within ``max_iter`` (the residual norms are attached).
     """
-    env = EnvironmentJoint() if env is None else env
+    obj = ObjectLoad(**load)
+    env, F_given = obj.env, obj.F_given
     T_wo0 = require_pose(T_wo, "object pose T_wo")
     n = len(T_wa_list)
     T_was = [require_pose(T, "anchor pose T_wa", i) for i, T in enumerate(T_wa_list)]
     T_af0s = _per_finger(T_af0_list, n, "T_af0_list")
     Ks = _per_finger(K_list, n, "K_list")
     tips = _per_finger(fingertips, n, "fingertips")
-    com_o = np.zeros(3) if com_o is None else require_shape(com_o, (3,), "com_o")
-    g = np.array([0.0, 0.0, -9.81]) if gravity_w is None else require_shape(gravity_w, (3,), "gravity_w")
-    if env.kind == "free":
-        if F_axis is not None:
-            raise InvalidInputError("F_axis is for an environment joint; give F_ext for a free object")
-        F_given = np.zeros(6) if F_ext is None else require_shape(F_ext, (6,), "F_ext")
-    else:
-        if F_ext is not None:
-            raise InvalidInputError(
-                "with an environment joint give F_axis (the support wrench is solved for)"
-            )
-        F_given = np.zeros(6) if F_axis is None else require_shape(F_axis, (6,), "F_axis")
     T_wf0s = [T_was[i] @ T_af0s[i] for i in range(n)]
     T_wf_init = (
         [require_pose(T, "fingertip pose guess T_wf", i) for i, T in enumerate(T_wf_guess)]
@@ -310,10 +289,7 @@ def static_equilibrium(
     def residual(x: np.ndarray) -> tuple[np.ndarray, dict[str, float], list]:
         T_o, T_fs, lam = unpack(x)
         r = np.empty(m)
-        net = N @ lam + F_given
-        mg = mass_kg * g
-        c_w = T_o[:3, :3] @ com_o + T_o[:3, 3]
-        net = net + np.concatenate([np.cross(c_w, mg), mg])
+        net = N @ lam + F_given + obj.F_g(T_o)
         gaps, moments, locs, contacts = [], [], [], []
         for i in range(n):
             p, nn, gap = contact_on_object(surface, T_o, T_fs[i][:3, 3], tips[i].radius_m)
@@ -389,5 +365,7 @@ def static_equilibrium(
         )
         for i in range(n)
     ]
-    state = GraspState(T_o, surface, mass_kg, com_o, g, env, fingers, F_ext=N @ lam + F_given)
+    state = GraspState(
+        T_o, surface, obj.mass_kg, obj.com_o, obj.gravity_w, env, fingers, F_ext=N @ lam + F_given
+    )
     return EquilibriumResult(state, norms, iterations)

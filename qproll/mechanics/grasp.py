@@ -24,7 +24,15 @@ from qproll.mechanics.flexure import spring_wrench
 from qproll.mechanics.lie import skew
 from qproll.mechanics.surfaces import Fingertip, Surface, contact_on_object
 
-__all__ = ["GRAVITY_W", "EnvironmentJoint", "FingerState", "GraspState", "grasp_from_poses"]
+__all__ = [
+    "GRAVITY_W",
+    "EnvironmentJoint",
+    "FingerState",
+    "GraspState",
+    "ObjectLoad",
+    "grasp_from_poses",
+    "gravity_wrench",
+]
 
 # Gravity in the world frame [m/s²]: the one value the controller, the equilibrium solver and the plant share.
 GRAVITY_W = np.array([0.0, 0.0, -9.81])
@@ -100,6 +108,65 @@ class EnvironmentJoint:
     def k(self) -> int:
         """Degrees of freedom of the joint."""
         return self._S.shape[1]
+
+
+def gravity_wrench(mass_kg: float, gravity_w: np.ndarray, com_w: np.ndarray) -> np.ndarray:
+    """F_g = (c × mg, mg): the object's weight at its centre of mass c (world) [N·m, N] (mechanics.md §3.5)."""
+    mg = mass_kg * gravity_w
+    return np.concatenate([np.cross(com_w, mg), mg])
+
+
+@dataclass(frozen=True)
+class ObjectLoad:
+    """What loads the object besides the fingers (mechanics.md §3.5, §5): its weight at the centre of mass,
+    and its joint to the world with the wrench given there. Its fields are the keyword arguments
+    ``**load`` of :func:`~qproll.mechanics.equilibrium.anchors_for_grip` and
+    :func:`~qproll.mechanics.equilibrium.static_equilibrium`; the defaults are resolved on construction.
+
+    Attributes:
+        mass_kg: object mass m [kg].
+        com_o: centre of mass in {o} [m] (default the origin of {o}).
+        gravity_w: g [m/s²] (default :data:`GRAVITY_W`).
+        env: the joint to the world (default free).
+        F_ext: free object only: the given wrench of the environment on the object [N·m, N] (default 0).
+        F_axis: with a joint only: the given joint-axis wrench [N·m, N] (default 0); the support adds Nλ.
+    """
+
+    mass_kg: float = 0.0
+    com_o: np.ndarray | None = None
+    gravity_w: np.ndarray | None = None
+    env: EnvironmentJoint | None = None
+    F_ext: np.ndarray | None = None
+    F_axis: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        env = EnvironmentJoint() if self.env is None else self.env
+        if env.kind == "free" and self.F_axis is not None:
+            raise InvalidInputError("F_axis is for an environment joint; give F_ext for a free object")
+        if env.kind != "free" and self.F_ext is not None:
+            raise InvalidInputError(
+                "with an environment joint give F_axis (the support wrench is solved for)"
+            )
+        resolved = {
+            "mass_kg": float(require_finite(self.mass_kg, "object mass_kg")),
+            "com_o": np.zeros(3) if self.com_o is None else require_shape(self.com_o, (3,), "com_o"),
+            "gravity_w": GRAVITY_W
+            if self.gravity_w is None
+            else require_shape(self.gravity_w, (3,), "gravity_w"),
+            "env": env,
+        }
+        for name, value in resolved.items():
+            object.__setattr__(self, name, value)
+
+    @property
+    def F_given(self) -> np.ndarray:
+        """The given wrench: F_ext for a free object, F_axis with a joint (default 0) [N·m, N]."""
+        F, name = (self.F_ext, "F_ext") if self.env.kind == "free" else (self.F_axis, "F_axis")
+        return np.zeros(6) if F is None else require_shape(F, (6,), name)
+
+    def F_g(self, T_wo: np.ndarray) -> np.ndarray:
+        """The gravity wrench with the object at pose T_wo [N·m, N]."""
+        return gravity_wrench(self.mass_kg, self.gravity_w, T_wo[:3, :3] @ self.com_o + T_wo[:3, 3])
 
 
 @dataclass
@@ -233,8 +300,7 @@ class GraspState:
     @property
     def F_g(self) -> np.ndarray:
         """Gravity wrench on the object, (c × mg, mg) [N·m, N] (mechanics.md §3.5)."""
-        mg = self.mass_kg * self.gravity_w
-        return np.concatenate([np.cross(self.com_w, mg), mg])
+        return gravity_wrench(self.mass_kg, self.gravity_w, self.com_w)
 
     @property
     def net_wrench(self) -> np.ndarray:
@@ -293,6 +359,7 @@ def grasp_from_poses(
     if len(T_wf_list) != n:
         raise InvalidInputError(f"T_wf_list has {len(T_wf_list)} entries for {n} fingers")
     T_wo = require_pose(T_wo, "object pose T_wo")
+    load = ObjectLoad(mass_kg, com_o, gravity_w, env)
     fingers = []
     for i in range(n):
         T_wa = require_pose(T_wa_list[i], "anchor pose T_wa", i)
@@ -307,10 +374,10 @@ def grasp_from_poses(
     return GraspState(
         T_wo=T_wo,
         surface=surface,
-        mass_kg=mass_kg,
-        com_o=np.zeros(3) if com_o is None else com_o,
-        gravity_w=np.array([0.0, 0.0, -9.81]) if gravity_w is None else gravity_w,
-        env=EnvironmentJoint() if env is None else env,
+        mass_kg=load.mass_kg,
+        com_o=load.com_o,
+        gravity_w=load.gravity_w,
+        env=load.env,
         fingers=fingers,
         F_ext=F_ext,
         contact_tol_m=contact_tol_m,

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 
 from qproll.mechanics import lie
 from qproll.mechanics.equilibrium import EquilibriumError, anchors_for_grip, static_equilibrium
-from qproll.mechanics.grasp import EnvironmentJoint, grasp_from_poses
+from qproll.mechanics.errors import InvalidInputError
+from qproll.mechanics.grasp import GRAVITY_W, EnvironmentJoint, ObjectLoad, grasp_from_poses
 from qproll.mechanics.rates import forward_rates
 from qproll.mechanics.surfaces import Cylinder, Ellipsoid, Fingertip, Sphere
 
@@ -173,6 +174,32 @@ def test_omega_against_equilibrium_fd(name):
         assert np.abs(pd - pred.p_dot[i]).max() < FD_RTOL * scale, f"ṗ{i}"
     Fext = (sp.F_ext - sm.F_ext) / (2 * h)
     assert np.abs(Fext - pred.Fdot_ext).max() < FD_RTOL * max(1.0, np.abs(pred.Fdot).max()), "Ḟ_ext"
+
+
+def test_object_load_is_checked_once_for_both_solvers():
+    """The object's load goes through one ObjectLoad: a wrench given for the wrong kind of support and an
+    unknown keyword are refused by anchors_for_grip and static_equilibrium alike."""
+    state, _ = grasp_case("cylinder on hinge, axis torque")
+    fs = state.fingers
+    poses = ([f.T_wa for f in fs], [f.T_af0 for f in fs], [f.K_spr for f in fs], Fingertip())
+    grip = (
+        [np.array([np.cos(a), np.sin(a), 0.0]) for a in (0.0, 2.1, 4.2)],
+        Fingertip(),
+        K_DIAG,
+        np.eye(4),
+        2.0,
+    )
+    hinge = state.env
+    for bad in ({"env": hinge, "F_ext": np.zeros(6)}, {"F_axis": np.zeros(6)}):
+        with pytest.raises(InvalidInputError, match="F_axis"):
+            static_equilibrium(state.T_wo, state.surface, *poses, **bad)
+        with pytest.raises(InvalidInputError, match="F_axis"):
+            anchors_for_grip(np.eye(4), Cylinder(0.03), *grip, **bad)
+    with pytest.raises(TypeError, match="masskg"):
+        anchors_for_grip(np.eye(4), Cylinder(0.03), *grip, masskg=0.1)
+    with pytest.raises(InvalidInputError, match="com_o"):
+        static_equilibrium(state.T_wo, state.surface, *poses, env=hinge, com_o=np.zeros(2))
+    assert ObjectLoad().gravity_w is GRAVITY_W and ObjectLoad().env.kind == "free"
 
 
 def test_equilibrium_failure_is_reported():
