@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from qproll.mechanics.errors import ContactError, InvalidInputError, require_finite, require_pose
+from qproll.mechanics.errors import ContactError, InvalidInputError, require_finite
 
 __all__ = [
     "Cylinder",
@@ -33,6 +33,7 @@ __all__ = [
     "curvature_form",
     "metric",
     "shape_operator_world",
+    "surface_kind",
     "torsion_form",
 ]
 
@@ -369,6 +370,19 @@ class Ellipsoid(ImplicitSurface):
         return a2 * c / (a2 + t)
 
 
+_KINDS = {Plane: "plane", Sphere: "sphere", Cylinder: "cylinder", Ellipsoid: "ellipsoid"}
+
+
+def surface_kind(surface: Surface) -> str:
+    """The closed-form kind of a surface: "plane", "sphere", "cylinder" or "ellipsoid" for exactly those
+    classes, "given" for anything else.
+
+    The exact type decides, not ``isinstance``: a subclass may override the shape operator or the usable
+    margin, so only the class itself may be replaced by its closed forms (as the compiled assembly does).
+    """
+    return _KINDS.get(type(surface), "given")
+
+
 @dataclass(frozen=True)
 class Fingertip:
     """Hemispherical compliant fingertip (Visiflex dome), in its frame {f} whose origin is the dome centre.
@@ -419,7 +433,3 @@ class Fingertip:
     def cap_margin(self, nu_f: np.ndarray) -> float:
         """a_f·ν − cos γ_max: nonnegative when the contact is on the sensed cap."""
         return float(self._axis @ nu_f) - math.cos(self.cap_half_angle_rad)
-
-    def check_pose(self, T_wf: np.ndarray, finger: int | None = None) -> np.ndarray:
-        """Validate a fingertip pose (finite, orthonormal rotation)."""
-        return require_pose(T_wf, "fingertip pose T_wf", finger)
