@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from qproll._codegen_cache import bind_buffer, compile_or_reason
+from qproll.mechanics import lie
 
 __all__ = [
     "CompiledFlexure",
@@ -40,25 +40,6 @@ __all__ = [
     "flexure_terms",
     "make_flexure_backend",
 ]
-
-# In the casadi expression, series of coefficients that cancel at θ = 0 are used below this angle [rad];
-# 10 terms make the truncation error < 1e-25 there, and the closed forms above it lose < 1e-15 to
-# cancellation. (The numpy version branches differently, see NumpyFlexure.__call__.)
-_SERIES_BELOW = 0.5
-_N_TERMS = 10
-# θ/sinθ = 1/f₁ with f₁ = Σ (−1)ᵏ θ²ᵏ/(2k+1)!
-_F1 = [(-1.0) ** k / math.factorial(2 * k + 1) for k in range(_N_TERMS)]
-# e(θ) = 1/θ² − cot(θ/2)/(2θ) = Σ_{n≥1} −(−1)ⁿ B₂ₙ θ²ⁿ⁻²/(2n)!, Bernoulli numbers B₂ … B₂₀.
-_B2N = [1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510, 43867 / 798, -174611 / 330]
-_E = [-((-1.0) ** n) * b / math.factorial(2 * n) for n, b in enumerate(_B2N, start=1)]
-
-
-def _horner(coef: Sequence[float], t2):
-    acc = 0.0 * t2
-    for c in coef[::-1]:
-        acc = acc * t2 + c
-    return acc
-
 
 # --------------------------------------------------------------------------------------------------
 # Reference (one finger, plain numpy): the definition the fast versions are tested against.
@@ -163,18 +144,12 @@ class NumpyFlexure:
         sn = np.sqrt((sv * sv).sum(1))
         cs = 0.5 * (R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0)
         th = np.arctan2(sn, cs)
-        # θ/sinθ has no cancellation: closed form except at θ = 0. e(θ) cancels as 1/θ² − 1/θ²: its
-        # 4-term series below 0.1 rad (truncation < 1e-18), the closed form above (rounding < 2e-13).
-        ts = np.where(th > 1e-8, th, 1.0)
-        inv_f1 = np.where(th > 1e-8, ts / np.sin(ts), 1.0)
-        small = th < 0.1
+        # the coefficients that cancel at θ = 0 by their series below lie.SERIES_BELOW (the one switch point)
         t2 = th * th
-        tb = np.where(small, 1.0, th)
-        e = np.where(
-            small,
-            _E[0] + t2 * (_E[1] + t2 * (_E[2] + t2 * _E[3])),
-            1.0 / tb**2 - np.cos(0.5 * tb) / (2.0 * tb * np.sin(0.5 * tb)),
-        )
+        small = th < lie.SERIES_BELOW
+        ts = np.where(small, 1.0, th)
+        inv_f1 = np.where(small, 1.0 / lie.series("f1", t2), 1.0 / lie.closed_form("f1", ts, np.sin, np.cos))
+        e = np.where(small, lie.series("e", t2), lie.closed_form("e", ts, np.sin, np.cos))
         w = sv * inv_f1[:, None]
         wxs = _cross(w, s)
         v = s - 0.5 * wxs + e[:, None] * _cross(w, wxs)
@@ -220,10 +195,13 @@ def _casadi_function(n: int, name: str | None = None):
         cs = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
         th = ca.atan2(sn, cs)
         t2 = th * th
-        small = th < _SERIES_BELOW
+        # the coefficients that cancel at θ = 0 by their series below lie.SERIES_BELOW (the one switch point)
+        small = th < lie.SERIES_BELOW
         ts = ca.if_else(small, 1.0, th)
-        inv_f1 = ca.if_else(small, 1.0 / _horner(_F1, t2), ts / ca.sin(ts))
-        e = ca.if_else(small, _horner(_E, t2), 1.0 / ts**2 - ca.cos(0.5 * ts) / (2.0 * ts * ca.sin(0.5 * ts)))
+        inv_f1 = ca.if_else(
+            small, 1.0 / lie.series("f1", t2), 1.0 / lie.closed_form("f1", ts, ca.sin, ca.cos)
+        )
+        e = ca.if_else(small, lie.series("e", t2), lie.closed_form("e", ts, ca.sin, ca.cos))
         w = sv * inv_f1
         wxs = ca.cross(w, s)
         v = s - 0.5 * wxs + e * ca.cross(w, wxs)

@@ -33,6 +33,7 @@ from qproll.control.plant import Command, CommandMode, Observation
 from qproll.control.qp.data import QPData, QPStatus, SolveResult
 from qproll.control.qp.elastic import ElasticProblem
 from qproll.control.qp.params import Sizes
+from qproll.control.qp.physics_sx import surface_parameters
 from qproll.control.qp.problem import QPProblem, TickQP
 from qproll.control.qp.solvers import make_backend
 from qproll.control.qp.tasks import W_CENTRING, W_GRIP, W_JOINT, W_OBJECT, W_WRENCH
@@ -42,7 +43,7 @@ from qproll.control.smoothing import CommandSmoother
 from qproll.mechanics import rates
 from qproll.mechanics.errors import QprollError
 from qproll.mechanics.grasp import GRAVITY_W
-from qproll.mechanics.surfaces import Cylinder, Sphere, Surface
+from qproll.mechanics.surfaces import surface_kind
 from qproll.task.model import environment_from_task, surface_from_task
 from qproll.task.schema import TaskConfig
 
@@ -93,16 +94,6 @@ class TickInfo:
     solver: str = ""
 
 
-def _compiled_surface_kind(surface: Surface) -> str:
-    """The surface kinds the compiled assembly evaluates itself; exact classes only (a subclass may change
-    the shape, so it is evaluated by its own methods as a "given" surface)."""
-    if type(surface) is Cylinder:
-        return "cylinder"
-    if type(surface) is Sphere:
-        return "sphere"
-    return "given"
-
-
 class _ControllerBase:
     """What both controllers share: the QP problem's parameters and grasp model, sensing into them, the
     reference, smoothing, the reference mechanics of the slow paths, and the safe hold.
@@ -138,7 +129,7 @@ class _ControllerBase:
         fingers = task.hand.fingers
         self.n = len(fingers)
         k = environment_from_task(task).k
-        kind = _compiled_surface_kind(surface_from_task(task))
+        kind = surface_kind(surface_from_task(task))
         self.sizes = Sizes(self.n, nq, k, cfg.friction.facets, kind)
         self.problem = QPProblem(
             self.sizes,
@@ -295,11 +286,7 @@ class _ControllerBase:
         P.T_af0[:] = self.kin.T_af0
         P.mg[:] = s.mass_kg * GRAVITY_W
         P.com_o[:] = s.com_o
-        surf = s.surface
-        if self.sizes.surface == "cylinder":
-            P.surf[:] = (surf.radius_m, surf.z_min_m, surf.z_max_m)
-        elif self.sizes.surface == "sphere":
-            P.surf[:] = (surf.radius_m, 0.0, 0.0)
+        P.surf[:] = surface_parameters(s.surface)
 
 
 class QPController(_ControllerBase):

@@ -29,17 +29,12 @@ __all__ = ["DesiredMotion", "WrenchGoal", "min_jerk"]
 
 
 def _exp_coefficients(x: float) -> tuple[float, float, float]:
-    """sin x/x, (1 − cos x)/x², (x − sin x)/x³, by their series below 0.5 (no cancellation)."""
-    if x < 0.5:
+    """sin x/x, (1 − cos x)/x², (x − sin x)/x³ (:data:`qproll.mechanics.lie.SERIES`, series below its one
+    switch point)."""
+    if x < lie.SERIES_BELOW:
         x2 = x * x
-        return (
-            1.0 - x2 / 6.0 * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0)))),
-            0.5 - x2 / 24.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0 * (1.0 - x2 / 132.0)))),
-            1.0 / 6.0
-            - x2 / 120.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0 * (1.0 - x2 / 156.0)))),
-        )
-    s = math.sin(x)
-    return s / x, 2.0 * math.sin(0.5 * x) ** 2 / (x * x), (x - s) / (x * x * x)
+        return lie.series("f1", x2), lie.series("f2", x2), lie.series("f3", x2)
+    return lie.closed_form("f1", x), lie.closed_form("f2", x), lie.closed_form("f3", x)
 
 
 class _Screw:

@@ -68,11 +68,6 @@ SERIES = {
 }
 """Series coefficients c_k in θ² of each coefficient (keys "f1" … "f5", "e"), from the highest power down."""
 
-# the same tables and switch point under the names qproll.mechanics_fast reads
-_F_COEF = {n: SERIES[f"f{n}"] for n in (1, 2, 3, 4, 5)}
-_JINV_COEF = SERIES["e"]
-_SERIES_BELOW = SERIES_BELOW
-
 
 def series(name: str, t2):
     """Σ_k c_k (θ²)^k for the coefficient ``name`` of :data:`SERIES` by Horner's rule, at t2 = θ².

@@ -20,8 +20,8 @@ __all__ = ["ParamLayout", "Params", "Sizes"]
 @dataclass(frozen=True)
 class Sizes:
     """Problem structure: fingers n, joints n_q, object dofs k (6 = free), friction facets m, and the
-    object surface kind the compiled assembly evaluates itself ("cylinder", "sphere"; "given": S_o and the
-    usable margin are inputs)."""
+    object surface kind (:func:`qproll.mechanics.surfaces.surface_kind`: "plane", "sphere", "cylinder" and
+    "ellipsoid" the compiled assembly evaluates itself; "given": S_o and the usable margin are inputs)."""
 
     n: int
     nq: int
@@ -123,7 +123,8 @@ def _fields(s: Sizes) -> list[tuple[str, tuple[int, ...]]]:
         ("K_spr", (n, 6, 6)),  # flexure stiffnesses in {f0}
         ("T_af0", (n, 4, 4)),  # flexure rest frames in {a}
         ("mg", (3,)),  # object weight m g [N]
-        ("surf", (3,)),  # surface parameters: cylinder (R, z_min, z_max), sphere (R, 0, 0) [m]
+        ("surf", (3,)),  # surface parameters (physics_sx.surface_parameters): cylinder (R, z_min, z_max),
+        # sphere (R, 0, 0), ellipsoid (a1, a2, a3) [m]
         ("com_o", (3,)),  # centre of mass in {o} [m]
         # task constants (set once, kept in the vector so one compiled artefact serves any values)
         ("dt", (1,)),
