@@ -173,6 +173,19 @@ def infeasibility(qp: dict[str, np.ndarray]) -> float:
     return float(res.x[-1]) if res.status == 0 else np.inf
 
 
+def _no_point(status: RefStatus, n: int, m_eq: int, m_in: int, infeasibility: float = 0.0) -> Reference:
+    """A reference without a primal-dual point: x NaN, zero multipliers, infinite residuals."""
+    return Reference(
+        status,
+        np.full(n, np.nan),
+        np.zeros(m_eq),
+        np.zeros(m_in),
+        np.zeros(n),
+        Residuals(np.inf, np.inf, np.inf),
+        infeasibility,
+    )
+
+
 def solve_reference(
     qp: dict[str, np.ndarray], certify_eps: float = CERTIFY_EPS, infeasible_tol: float = 1e-7
 ) -> Reference:
@@ -185,16 +198,7 @@ def solve_reference(
     if "Infeasible" in status or not np.all(np.isfinite(x)):
         t = infeasibility(qp)
         if t > infeasible_tol:
-            nan = np.full(n, np.nan)
-            return Reference(
-                RefStatus.INFEASIBLE,
-                nan,
-                np.zeros(m_eq),
-                np.zeros(m_in),
-                np.zeros(n),
-                Residuals(np.inf, np.inf, np.inf),
-                t,
-            )
+            return _no_point(RefStatus.INFEASIBLE, n, m_eq, m_in, t)
     candidates = []
     if np.all(np.isfinite(x)):
         candidates.append((x, y, z, zb))
@@ -202,15 +206,7 @@ def solve_reference(
         if polished is not None:
             candidates.append(polished)
     if not candidates:
-        nan = np.full(n, np.nan)
-        return Reference(
-            RefStatus.UNCERTIFIED,
-            nan,
-            np.zeros(m_eq),
-            np.zeros(m_in),
-            np.zeros(n),
-            Residuals(np.inf, np.inf, np.inf),
-        )
+        return _no_point(RefStatus.UNCERTIFIED, n, m_eq, m_in)
     scored = [(kkt_residuals(qp, *c), c) for c in candidates]
     res, best = min(scored, key=lambda rc: rc[0].worst())
     status_ref = RefStatus.OPTIMAL if res.within(certify_eps) else RefStatus.UNCERTIFIED

@@ -34,6 +34,19 @@ LEVELS: dict[str, Level] = {
 }
 
 
+def _with_duality_gap(eps: float) -> dict[str, Any]:
+    """proxsuite and PIQP share these names: absolute tolerance ``eps`` on the residuals and on the
+    duality gap, which they check only when asked to."""
+    return {
+        "eps_abs": eps,
+        "eps_rel": 0.0,
+        "check_duality_gap": True,
+        "eps_duality_gap_abs": eps,
+        "eps_duality_gap_rel": 0.0,
+        "verbose": False,
+    }
+
+
 def solver_settings(solver: str, eps: float) -> dict[str, Any]:
     """Settings of ``solver`` (daqp, proxqp, osqp, piqp, clarabel, quadprog) for tolerance ``eps``."""
     if solver == "daqp":
@@ -42,27 +55,11 @@ def solver_settings(solver: str, eps: float) -> dict[str, Any]:
         # daqp.solve on the same data is exact. dual_tol stays at its default 1e-12.
         return {"primal_tol": eps, "eq_reduction": 1}
     if solver == "proxqp":
-        return {
-            "max_iter": MAX_ITER_PROXQP,
-            "max_iter_in": MAX_ITER_IN_PROXQP,
-            "eps_abs": eps,
-            "eps_rel": 0.0,
-            "check_duality_gap": True,
-            "eps_duality_gap_abs": eps,
-            "eps_duality_gap_rel": 0.0,
-            "verbose": False,
-        }
+        return {"max_iter": MAX_ITER_PROXQP, "max_iter_in": MAX_ITER_IN_PROXQP, **_with_duality_gap(eps)}
     if solver == "osqp":
         return {"eps_abs": eps, "eps_rel": 0.0, "polishing": True, "verbose": False}
     if solver == "piqp":
-        return {
-            "eps_abs": eps,
-            "eps_rel": 0.0,
-            "check_duality_gap": True,
-            "eps_duality_gap_abs": eps,
-            "eps_duality_gap_rel": 0.0,
-            "verbose": False,
-        }
+        return _with_duality_gap(eps)
     if solver == "clarabel":
         return {
             "tol_feas": eps,

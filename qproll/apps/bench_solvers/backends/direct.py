@@ -173,7 +173,34 @@ class ProxqpBackend(Backend):
         )
 
 
-class OsqpBackend(Backend):
+class _SparseBackend(Backend):
+    """A solver that takes P as its upper triangle and one constraint matrix M, both CSC: the values of
+    every tick are laid out on the set's union sparsity pattern, so that a workspace update may replace
+    them (OSQP and Clarabel accept new values only on an unchanged pattern)."""
+
+    def _set_sparse(self, qps: QPSet, M: np.ndarray) -> None:
+        """CSC patterns and per-tick values of P and of M (N, m, n); q per tick."""
+        import scipy.sparse as sp
+
+        self._sp = sp
+        n = self.n
+        Pt = np.triu(np.ones((n, n), dtype=bool)) & (union_pattern(qps.P) | np.eye(n, dtype=bool))
+        self.P_ptr, self.P_idx, pr, pc = csc_pattern(Pt)
+        self.M_ptr, self.M_idx, mr, mc = csc_pattern(union_pattern(M))
+        self.Px = [np.ascontiguousarray(P[pr, pc]) for P in qps.P]
+        self.Mx = [np.ascontiguousarray(Mk[mr, mc]) for Mk in M]
+        self.q = [np.ascontiguousarray(q) for q in qps.q]
+        self._m = M.shape[1]
+
+    def _matrices(self, k: int) -> tuple[Any, Any]:
+        """P (upper triangle) and M of tick k as scipy CSC matrices."""
+        sp = self._sp
+        P = sp.csc_matrix((self.Px[k], self.P_idx, self.P_ptr), shape=(self.n, self.n))
+        M = sp.csc_matrix((self.Mx[k], self.M_idx, self.M_ptr), shape=(self._m, self.n))
+        return P, M
+
+
+class OsqpBackend(_SparseBackend):
     """OSQP 1.x: constraint matrix [A; C; I_b] (I_b: the variables with a finite bound somewhere in the
     set), P as its upper triangle, both CSC on the set's union sparsity pattern so that ``update(Px, Ax)``
     is allowed."""
@@ -183,32 +210,22 @@ class OsqpBackend(Backend):
     def __init__(self, qps: QPSet, eps: float):
         super().__init__(qps, eps)
         import osqp
-        import scipy.sparse as sp
 
         self._osqp = osqp
-        self._sp = sp
         self._s = solver_settings("osqp", eps)
-        n = self.n
         self.ib = np.flatnonzero(np.isfinite(qps.lb).any(axis=0) | np.isfinite(qps.ub).any(axis=0))
-        I_b = np.eye(n)[self.ib]
-        M = np.concatenate([qps.A, qps.C, np.broadcast_to(I_b, (len(qps), *I_b.shape))], axis=1)
-        Pt = np.triu(np.ones((n, n), dtype=bool)) & (union_pattern(qps.P) | np.eye(n, dtype=bool))
-        self.P_ptr, self.P_idx, pr, pc = csc_pattern(Pt)
-        self.M_ptr, self.M_idx, mr, mc = csc_pattern(union_pattern(M))
-        self.Px = [np.ascontiguousarray(P[pr, pc]) for P in qps.P]
-        self.Mx = [np.ascontiguousarray(Mk[mr, mc]) for Mk in M]
-        self.q = [np.ascontiguousarray(q) for q in qps.q]
+        I_b = np.eye(self.n)[self.ib]
+        self._set_sparse(
+            qps, np.concatenate([qps.A, qps.C, np.broadcast_to(I_b, (len(qps), *I_b.shape))], axis=1)
+        )
         self.lo = [np.concatenate([b, l, lb[self.ib]]) for b, l, lb in zip(qps.b, qps.l, qps.lb, strict=True)]
         self.hi = [np.concatenate([b, u, ub[self.ib]]) for b, u, ub in zip(qps.b, qps.u, qps.ub, strict=True)]
-        self._m = M.shape[1]
 
     def settings(self) -> dict[str, Any]:
         return dict(self._s) | {"warm_starting": "off in cold mode, on otherwise"}
 
     def _new(self, k: int, warm: bool):
-        sp = self._sp
-        P = sp.csc_matrix((self.Px[k], self.P_idx, self.P_ptr), shape=(self.n, self.n))
-        M = sp.csc_matrix((self.Mx[k], self.M_idx, self.M_ptr), shape=(self._m, self.n))
+        P, M = self._matrices(k)
         s = self._osqp.OSQP()
         s.setup(P, self.q[k], M, self.lo[k], self.hi[k], warm_starting=warm, **self._s)
         return s
@@ -315,7 +332,7 @@ class PiqpBackend(Backend):
         )
 
 
-class ClarabelBackend(Backend):
+class ClarabelBackend(_SparseBackend):
     """Clarabel ``DefaultSolver`` (presolve off, so ``update`` is allowed): rows [A; C_u; −C_l; I_u; −I_l]
     on a zero cone and a nonnegative cone. A side that is infinite at every tick is dropped; a side finite
     at some ticks only is kept, with ±1e20 where it is infinite."""
@@ -325,10 +342,8 @@ class ClarabelBackend(Backend):
     def __init__(self, qps: QPSet, eps: float):
         super().__init__(qps, eps)
         import clarabel
-        import scipy.sparse as sp
 
         self._clarabel = clarabel
-        self._sp = sp
         self._s = solver_settings("clarabel", eps)
         n, N = self.n, len(qps)
         self.iu = np.flatnonzero(np.isfinite(qps.u).any(axis=0))
@@ -350,13 +365,7 @@ class ClarabelBackend(Backend):
             [qps.b, qps.u[:, self.iu], -qps.l[:, self.il], qps.ub[:, self.bu], -qps.lb[:, self.bl]], axis=1
         )
         self.rhs = [np.ascontiguousarray(r) for r in np.clip(rhs, -_BIG, _BIG)]
-        Pt = np.triu(np.ones((n, n), dtype=bool)) & (union_pattern(qps.P) | np.eye(n, dtype=bool))
-        self.P_ptr, self.P_idx, pr, pc = csc_pattern(Pt)
-        self.M_ptr, self.M_idx, mr, mc = csc_pattern(union_pattern(M))
-        self.Px = [np.ascontiguousarray(P[pr, pc]) for P in qps.P]
-        self.Mx = [np.ascontiguousarray(Mk[mr, mc]) for Mk in M]
-        self.q = [np.ascontiguousarray(q) for q in qps.q]
-        self._m = M.shape[1]
+        self._set_sparse(qps, M)
         self.cones = []
         if self.m_eq:
             self.cones.append(clarabel.ZeroConeT(self.m_eq))
@@ -370,9 +379,7 @@ class ClarabelBackend(Backend):
         return dict(self._s)
 
     def _new(self, k: int):
-        sp = self._sp
-        P = sp.csc_matrix((self.Px[k], self.P_idx, self.P_ptr), shape=(self.n, self.n))
-        M = sp.csc_matrix((self.Mx[k], self.M_idx, self.M_ptr), shape=(self._m, self.n))
+        P, M = self._matrices(k)
         return self._clarabel.DefaultSolver(P, self.q[k], M, self.rhs[k], self.cones, self._settings)
 
     def cold(self, k: int) -> Any:
