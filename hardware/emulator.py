@@ -91,15 +91,6 @@ class EmulatorConfig(BaseModel):
     realtime_priority: int | None = Field(None, ge=1, le=99)  # SCHED_FIFO for the hand loop
 
 
-def make_plant_from_task(path: str | Path) -> Plant:
-    """The MuJoCo plant of a task file, ``sim.plant.SimPlant(task)`` (``sim`` is imported lazily, so the
-    emulator also runs where only the fake plant is wanted)."""
-    from qproll.task.loading import load_task
-    from sim.plant import SimPlant
-
-    return SimPlant(load_task(path))
-
-
 def plant_joint_limits(plant: Plant) -> tuple[np.ndarray, np.ndarray] | None:
     """The hard joint limits [rad] the hand reports in HAND_INFO: ``plant.joint_limits`` when the plant
     has it (the fake plant), else the MuJoCo joint ranges of a ``SimPlant`` (``index.joint_range``)."""
@@ -544,18 +535,8 @@ def serve(plant: Plant, cfg: EmulatorConfig, seed: int = 0) -> dict:
         plant.close()
 
 
-def main(argv: Any = None) -> int:
-    """``python -m hardware.emulator [TASK.yaml | --fake-plant] [options]``.
-
-    ``qproll emulate TASK.yaml`` calls this with the loaded ``TaskConfig`` instead of an argument list:
-    the task's MuJoCo plant is then served where its ``plant.hardware`` section says the hand is.
-    """
-    if argv is not None and not isinstance(argv, (list, tuple)):
-        from sim.plant import SimPlant
-
-        task = argv
-        serve(SimPlant(task), emulator_config_for_task(task), seed=task.plant.seed)
-        return 0
+def main(argv: list[str] | None = None) -> int:
+    """``python -m hardware.emulator [TASK.yaml | --fake-plant] [options]``."""
     ap = argparse.ArgumentParser(prog="python -m hardware.emulator", description=__doc__.split("\n")[0])
     ap.add_argument("task", nargs="?", help="task YAML whose MuJoCo plant is served")
     ap.add_argument("--fake-plant", action="store_true", help="serve the in-repo FakePlant instead of a task")
@@ -600,10 +581,13 @@ def main(argv: Any = None) -> int:
         plant: Plant = FakePlant()
         cfg = EmulatorConfig(**common, **given)
     else:
+        # the task's MuJoCo plant, built as every run builds it (sim and the builder are imported here,
+        # so the emulator also runs where only the fake plant is wanted)
+        from qproll.apps.build import make_sim_plant
         from qproll.task.loading import load_task
 
         task = load_task(a.task)
-        plant = make_plant_from_task(a.task)
+        plant = make_sim_plant(task)
         cfg = emulator_config_for_task(task, **common, **given)
     try:
         serve(plant, cfg, a.seed)

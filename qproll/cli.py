@@ -5,6 +5,8 @@ an internal error;
 2 bad input (malformed or invalid task file, missing model file, unknown solver, unreachable grasp, a back
 end that is not installed); 130 interrupted by Ctrl-C (after the run folder was written).
 
+This module parses the command line, calls the applications (:mod:`qproll.apps`: the run builder, the
+run, the comparison, the benchmarks) and prints their results; nothing imports it but the entry points.
 Back ends that live in ``sim`` and ``hardware`` (or in separate qproll modules) are imported inside the
 command functions, so ``qproll validate`` works without them and the dependency arrows stay one-way.
 """
@@ -12,21 +14,19 @@ command functions, so ``qproll validate`` works without them and the dependency 
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
-import importlib
 import json
-import math
 import sys
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from qproll.apps.backend import import_backend as _backend
 from qproll.mechanics.errors import QprollError
 from qproll.task.feasibility import check_initial_grasp, solver_installed
-from qproll.task.loading import dump_task, load_task
+from qproll.task.loading import load_task
 from qproll.task.schema import ConfigError, TaskConfig
 
 EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -34,27 +34,6 @@ EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 class CliError(QprollError):
     """A problem with the command's input, reported as one paragraph with exit code 2."""
-
-
-class BackendMissing(CliError):
-    """A subcommand's back end (in sim, hardware or another qproll module) is not available."""
-
-
-def _backend(module: str, attr: str, what: str) -> Any:
-    """``module.attr``, or :class:`BackendMissing` saying which back end is missing."""
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as e:
-        if e.name is not None and (module == e.name or module.startswith(e.name + ".")):
-            raise BackendMissing(
-                f"{what} needs {module}.{attr}, which is not part of this installation yet "
-                f"(module {e.name!r} not found)."
-            ) from None
-        raise
-    try:
-        return getattr(mod, attr)
-    except AttributeError:
-        raise BackendMissing(f"{what} needs {module}.{attr}; {module} has no {attr!r}.") from None
 
 
 # --------------------------------------------------------------------------------------------------
@@ -137,167 +116,30 @@ def _apply_overrides(task: TaskConfig, args: argparse.Namespace) -> TaskConfig:
     return task
 
 
-def default_run_dir(task: TaskConfig, root: Path = Path("runs")) -> Path:
-    """``runs/<UTC timestamp>_<task name>``, made unique with a counter."""
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
-    base = root / f"{stamp}_{task.name}"
-    out, k = base, 1
-    while out.exists():
-        out, k = Path(f"{base}-{k}"), k + 1
-    return out
-
-
-class ProgressBar:
-    """One status line on stderr: progress, simulated time, real-time factor, last QP status.
-
-    On a terminal the line is redrawn in place; otherwise only the final line is printed.
-    """
-
-    def __init__(self, label: str, stream: Any = None, enabled: bool = True):
-        self.label, self.enabled = label, enabled
-        self.stream = sys.stderr if stream is None else stream
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self._open = False
-
-    def __call__(self, k: int, n: int, t_s: float, wall_s: float, status: str) -> None:
-        if not self.enabled:
-            return
-        frac = k / n if n else 1.0
-        width = 24
-        done = round(frac * width)
-        rtf = t_s / wall_s if wall_s > 0 else math.inf
-        line = (
-            f"{self.label} [{'#' * done}{'.' * (width - done)}] {100 * frac:3.0f}%  "
-            f"t {t_s:6.2f} s  RTF {rtf:5.2f}x  QP {status or '-'}"
-        )
-        if self.tty:
-            self.stream.write("\r" + line + ("\n" if k >= n else ""))
-            self.stream.flush()
-            self._open = k < n
-        elif k >= n or k == 0:
-            self.stream.write(line + "\n")
-
-    def close(self) -> None:
-        """End the line of a run that stopped early."""
-        if self._open:
-            self.stream.write("\n")
-            self._open = False
-
-
-def execute_run(
-    task: TaskConfig,
-    plant: Any,
-    controller: Any,
-    reference: Callable[[float], tuple[np.ndarray, np.ndarray]],
-    out_dir: Path,
-    progress: Any = None,
-    plots: bool = True,
-) -> tuple[dict[str, Any], BaseException | None]:
-    """Run the loop on a reset plant and controller and write the run folder; returns the summary and the
-    exception that stopped the loop, if one did.
-
-    The folder gets ``task.yaml`` (the resolved task) before the loop starts, then ``log.npz``,
-    ``summary.json`` and (unless ``plots`` is false) ``plots/*.png`` whatever way the run ended.
-    """
-    from qproll.apps.loop import run_loop
-    from qproll.apps.runlog import RunLog, RunMeta, summarize, write_summary
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "task.yaml").write_text(dump_task(task, absolute_paths=True))
-    rate = task.loop.rate_hz
-    n_ticks = max(1, round(task.run_duration_s() * rate))
-    log = RunLog.for_task(task, n_ticks, list(plant.joint_names))
-    result = run_loop(plant, controller, reference, log, task, n_ticks, progress=progress)
-    arrays = log.save(out_dir / "log.npz", dt_s=1.0 / rate)
-    summary = summarize(arrays, RunMeta.for_run(task, result), task.success)
-    write_summary(out_dir / "summary.json", summary)
-    if plots:
-        from qproll.apps.plots import plot_run
-
-        plot_run(out_dir)
-    return summary, result.error
-
-
-def _make_plant(task: TaskConfig) -> Any:
-    """The task's plant: ``sim.plant.SimPlant`` or ``hardware.driver.HandDriver`` (imported here)."""
-    if task.plant.kind == "sim":
-        SimPlant = _backend("sim.plant", "SimPlant", "the simulated plant (--plant sim)")
-        return SimPlant(task, seed=task.plant.seed)
-    HandDriver = _backend("hardware.driver", "HandDriver", "the hardware plant (--plant hardware)")
-    return HandDriver(task.plant.hardware)
-
-
-def _make_controller(task: TaskConfig, joint_names: Sequence[str]) -> Any:
-    """``qproll.control.controller.make_controller`` with the hand kinematics in the plant's joint order."""
-    from qproll.control.kinematics import HandKinematics
-
-    make_controller = _backend(
-        "qproll.control.controller", "make_controller", f"the {task.controller.kind!r} controller"
-    )
-    return make_controller(task, HandKinematics.from_task(task, joint_names=list(joint_names)))
-
-
-def make_reference(task: TaskConfig, T_wo0: np.ndarray) -> Callable[[float], tuple[np.ndarray, np.ndarray]]:
-    """The desired object motion (``qproll.control.trajectory.DesiredMotion``) from the start pose ``T_wo0``."""
-    from qproll.control.trajectory import DesiredMotion
-    from qproll.mechanics.grasp import EnvironmentJoint
-
-    env = task.object.environment
-    joint_axis = None
-    if env.type in ("hinge", "screw"):
-        joint = EnvironmentJoint(env.type, np.array(env.axis), np.array(env.point_m), env.pitch_m_per_rad)
-        joint_axis = joint.S[:, 0]
-    return DesiredMotion(task.motion, T_wo0, joint_axis).sample
-
-
 def cmd_run(args: argparse.Namespace) -> int:
+    from qproll.apps.progress import ProgressBar
+    from qproll.apps.run import default_run_dir, run_task
+
     task = _apply_overrides(load_task(args.task), args)
     check_task(task)
-    out_dir = Path(args.out) if args.out else default_run_dir(task)
+    out_dir = Path(args.out) if args.out else default_run_dir(task.name)
 
     def stage(text: str) -> None:
         if not args.quiet:
             print(f"{task.name}: {text}", file=sys.stderr, flush=True)
 
-    stage(f"building the {task.plant.kind} plant")
-    plant = _make_plant(task)
+    bar = ProgressBar(task.name, enabled=not args.quiet)
     try:
-        configure = getattr(plant, "configure", None)
-        if configure is not None:
-            configure()  # a hardware plant learns its joint names from the hand
-        # Everything slow is built before the reset: on hardware the hand is live from the reset on.
-        stage(f"building the {task.controller.kind} controller")
-        controller = _make_controller(task, plant.joint_names)
-        try:
-            stage(f"settling the initial grasp ({task.initial_grasp.settle_s:g} s)")
-            obs = plant.reset(seed=task.plant.seed)
-            if args.record_qp:
-                record = getattr(controller, "record_qp", None)
-                if record is None:
-                    raise BackendMissing(
-                        "--record-qp needs the controller's record_qp hook, which it does not have."
-                    )
-                record(Path(args.record_qp))
-            controller.reset(obs)
-            truth = getattr(plant, "truth", None)
-            T_wo0 = truth().T_wo if truth is not None else obs.object.T_wo
-            reference = make_reference(task, np.array(T_wo0))
-            bar = ProgressBar(task.name, enabled=not args.quiet)
-            try:
-                summary, error = execute_run(
-                    task, plant, controller, reference, out_dir, progress=bar, plots=not args.no_plots
-                )
-            finally:
-                bar.close()
-        finally:  # on every exit once the controller exists: Ctrl-C, errors, a completed run
-            close = getattr(controller, "close", None)
-            if close is not None:
-                close()  # writes the recorded QPs, if any
+        summary, error = run_task(
+            task,
+            out_dir,
+            record_qp=Path(args.record_qp) if args.record_qp else None,
+            progress=bar,
+            plots=not args.no_plots,
+            stage=stage,
+        )
     finally:
-        plant.close()
-    save_log = getattr(plant, "save_log", None)
-    if save_log is not None:
-        save_log(out_dir)  # the hardware driver's own log: every command sent, the supervisor's events
+        bar.close()
     _print_summary(summary, out_dir, args.quiet)
     if error is not None:
         if args.debug:
@@ -455,16 +297,17 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_emulate(args: argparse.Namespace) -> int:
-    """Serves the task's simulated hand (``sim.plant.SimPlant``) behind the wire protocol where
-    ``plant.hardware`` says the hand is (``hardware.emulator``); stops when idle for ``--idle-exit``
-    seconds, after ``--max-duration`` seconds, or on Ctrl-C."""
+    """Serves the task's simulated hand (:func:`qproll.apps.build.make_sim_plant`) behind the
+    wire protocol where ``plant.hardware`` says the hand is (``hardware.emulator``); stops when idle for
+    ``--idle-exit`` seconds, after ``--max-duration`` seconds, or on Ctrl-C."""
+    from qproll.apps.build import make_sim_plant
+
     task = load_task(args.task)
     check_task(task, kinematics=False)
     config_for_task = _backend("hardware.emulator", "emulator_config_for_task", "qproll emulate")
     serve = _backend("hardware.emulator", "serve", "qproll emulate")
-    SimPlant = _backend("sim.plant", "SimPlant", "qproll emulate")
     cfg = config_for_task(task, idle_exit_s=args.idle_exit, max_duration_s=args.max_duration)
-    serve(SimPlant(task), cfg, seed=task.plant.seed)
+    serve(make_sim_plant(task), cfg, seed=task.plant.seed)
     return EXIT_OK
 
 
@@ -474,6 +317,13 @@ def cmd_emulate(args: argparse.Namespace) -> int:
 
 # Commands whose options belong to their back end (see main()).
 _FORWARDED = (("bench", "solvers"), ("bench", "record-sets"), ("bench", "hardware"), ("compare",))
+
+
+def _add_forwarded(parent: Any, name: str, func: Any, help_text: str, description: str | None = None) -> None:
+    """A command whose options belong to its back end: :func:`main` hands it everything after its name
+    (``args.rest``), so its own ``--help`` is the back end's."""
+    f = parent.add_parser(name, help=help_text, description=description or help_text, add_help=False)
+    f.set_defaults(func=func)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -523,33 +373,31 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--seconds", type=float, default=5.0, metavar="S", help="simulated time")
     bs.add_argument("--json", metavar="FILE")
     bs.set_defaults(func=cmd_bench_sim)
-    bq = bsub.add_parser(
+    _add_forwarded(
+        bsub,
         "solvers",
-        help="benchmark QP solvers on recorded QP sets",
-        description="Benchmark QP solvers: [SET ...] [--solvers A,B] [--modes cold,warm,fixed] [--out DIR] "
+        cmd_bench_solvers,
+        "benchmark QP solvers on recorded QP sets",
+        "Benchmark QP solvers: [SET ...] [--solvers A,B] [--modes cold,warm,fixed] [--out DIR] "
         "and the other options of qproll.apps.bench_solvers (passed through).",
-        add_help=False,
     )
-    bq.add_argument(
-        "rest", nargs=argparse.REMAINDER, metavar="[SET ...] [--solvers ...] [--modes ...] [--out DIR]"
+    _add_forwarded(
+        bsub, "record-sets", cmd_bench_record_sets, "regenerate the shipped QP sets (problems/qpsets)"
     )
-    bq.set_defaults(func=cmd_bench_solvers)
-    for name, func, text in (
-        ("record-sets", cmd_bench_record_sets, "regenerate the shipped QP sets (problems/qpsets)"),
-        ("hardware", cmd_bench_hardware, "loop timing against the emulated hand: [timing] [N] [RT_PRIORITY]"),
-    ):
-        bf = bsub.add_parser(name, help=text, description=text, add_help=False)
-        bf.add_argument("rest", nargs=argparse.REMAINDER)
-        bf.set_defaults(func=func)
-
-    c = sub.add_parser(
+    _add_forwarded(
+        bsub,
+        "hardware",
+        cmd_bench_hardware,
+        "loop timing against the emulated hand: [timing] [N] [RT_PRIORITY]",
+    )
+    _add_forwarded(
+        sub,
         "compare",
-        help="compare controllers on stress scenarios (simulation)",
-        description="qproll.apps.compare: TASK.yaml [--controllers a,b] [--seeds N] [--scenarios x,y] ... "
+        cmd_compare,
+        "compare controllers on stress scenarios (simulation)",
+        "qproll.apps.compare: TASK.yaml [--controllers a,b] [--seeds N] [--scenarios x,y] ... "
         "(the options are its own; qproll compare --help lists them).",
-        add_help=False,
     )
-    c.set_defaults(func=cmd_compare)
 
     e = sub.add_parser("emulate", help="serve the hand protocol from a simulated hand")
     e.add_argument("task", metavar="TASK.yaml")

@@ -1,1 +1,2 @@
-"""What users run: the loop, the run log and its summary, plots, comparison, benchmarks."""
+"""What users run: the run builder, one run and its folder, the loop, the run log and its summary, plots,
+comparison, benchmarks."""

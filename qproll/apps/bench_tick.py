@@ -1,7 +1,8 @@
 """Benchmark of one controller tick: observation → grasp state → assembly → solve → ruckig.
 
 The states are realistic and drift: a closed-loop run of the task (QP controller with the default solver
-on the MuJoCo plant) is recorded first, then every controller (the QP controller once per solver, and
+on the MuJoCo plant, built and started by :mod:`qproll.apps.build` as every run is) is recorded first,
+then every controller (the QP controller once per solver, and
 the paper's Ω-inversion baseline) replays the same observations in this process, each tick timed with
 ``time.perf_counter`` around ``controller.step``. Nothing of the plant is inside the timed region.
 
@@ -20,11 +21,12 @@ import os
 import platform
 import time
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from qproll.control.kinematics import HandKinematics
+from qproll.apps.build import build_controller, build_run, make_sim_plant
 from qproll.task.loading import load_task
 from qproll.task.schema import TaskConfig
 
@@ -34,25 +36,21 @@ DEFAULT_SOLVERS = ("daqp", "proxqp", "osqp")
 
 
 def record_observations(task: TaskConfig, ticks: int) -> tuple[list, tuple[str, ...]]:
-    """Observations of a closed-loop run of ``task`` (QP controller, default solver, MuJoCo plant)."""
+    """Observations of a closed-loop run of ``task`` (QP controller, default solver, MuJoCo plant), and
+    the plant's joint names."""
     from qproll.control.controller import QPController
-    from sim.plant import SimPlant  # the bench needs the simulator; sim depends on qproll, not back
 
-    plant = SimPlant(task)
-    try:
-        obs = plant.reset()
-        names = plant.joint_names
-        c = QPController(task, HandKinematics.from_task(task, joint_names=names))
-        c.reset(obs)
+    dt = 1.0 / task.loop.rate_hz
+    with build_run(task, plant_factory=make_sim_plant, controller_factory=QPController) as parts:
+        plant, c = parts.plant, parts.controller
+        obs, _ = parts.start()
         out = [obs]
         for _ in range(ticks):
             plant.write(c.step(obs))
-            plant.step(c.dt)
+            plant.step(dt)
             obs = plant.read()
             out.append(copy.deepcopy(obs))
-    finally:
-        plant.close()
-    return out, names
+        return out, tuple(plant.joint_names)
 
 
 def _time_controller(controller, observations: list) -> dict:
@@ -117,10 +115,10 @@ def bench_tick(
     result: dict = {}
     note = ""
     for name in solvers or DEFAULT_SOLVERS:
-        c = QPController(task, HandKinematics.from_task(task, joint_names=names), solver=name)
+        _, c = build_controller(task, names, partial(QPController, solver=name))
         note = note or c.assembly_note
         result[f"qp:{name}"] = _time_controller(c, observations)
-    ff = FeedforwardController(task, HandKinematics.from_task(task, joint_names=names), feedback=False)
+    _, ff = build_controller(task, names, partial(FeedforwardController, feedback=False))
     result["feedforward:none"] = _time_controller(ff, observations)
     import casadi
     import daqp  # noqa: F401  (its version is not exposed; the import proves it is there)

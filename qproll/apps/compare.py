@@ -16,13 +16,13 @@ path raises :class:`OverrideError` naming the path. Scenarios are listed in YAML
         overrides: {object.friction: 0.3, "hand.fingers[*].fingertip.friction": 0.3}
 
 :func:`compare` runs every (scenario × controller × seed) closed loop on the simulated plant with its
-sensor noise on (seeded by ``plant.seed``), through the same loop and summary as ``qproll run``
-(:func:`qproll.apps.loop.run_loop`, :func:`qproll.apps.runlog.summarize`), and returns one record per run (the run
+sensor noise on (seeded by ``plant.seed``), built and run as ``qproll run`` builds and runs it
+(:mod:`qproll.apps.build`, :mod:`qproll.apps.run`), and returns one record per run (the run
 summary plus a short diagnosis of how a lost grasp was lost). :func:`aggregate` reduces them per
 (scenario, controller). :func:`main` is the command line (``python -m qproll.apps.compare``): a Markdown table
 on stdout, ``compare.json`` and ``compare.md`` in ``--out``.
 
-``sim`` is imported inside the worker function only (the dependency arrow stays sim → qproll).
+``sim`` is imported by the run builder only (the dependency arrow stays sim → qproll).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ import numpy as np
 import yaml
 
 from qproll.mechanics.errors import QprollError
-from qproll.task.loading import dump_task, parse_task
+from qproll.task.loading import parse_task
 from qproll.task.schema import ConfigError, TaskConfig
 
 __all__ = [
@@ -67,10 +67,11 @@ __all__ = [
 ]
 
 CONTROLLERS = ("qp", "feedforward", "feedforward+feedback")
-# Sensor noise is on in every comparison run (a scenario may change its size, not switch it off).
-_NOISE_ON = {"plant.sim.tactile.noise": True, "plant.sim.vision.noise": True}
+# Sensor noise is on in every comparison run (a scenario may change its size, not switch it off), and the
+# plant is the simulated one whatever the task file says.
+_FIXED = {"plant.kind": "sim", "plant.sim.tactile.noise": True, "plant.sim.vision.noise": True}
 # Keys a scenario may not set: compare sets them per run.
-_RESERVED = ("controller.kind", "plant.seed", "plant.kind", *_NOISE_ON)
+_RESERVED = ("controller.kind", "plant.seed", *_FIXED)
 
 
 class OverrideError(QprollError, ValueError):
@@ -216,15 +217,15 @@ def scenario_task(
     seed: int | None = None,
     duration_s: float | None = None,
 ) -> TaskConfig:
-    """The task file with the scenario's overrides (and sensor noise on, the controller kind, the seed
-    and the duration) applied, validated like a task file. A schema error is a :class:`ConfigError`
+    """The task file with the scenario's overrides (and the simulated plant with its sensor noise on, the
+    controller kind, the seed and the duration) applied, validated like a task file. A schema error is a :class:`ConfigError`
     naming the scenario and the key path."""
     p = Path(task_path)
     try:
         data = yaml.safe_load(p.read_text())
     except (OSError, yaml.YAMLError) as e:
         raise ConfigError(str(p), [("", None, f"cannot read the task file: {e}")]) from None
-    ov: dict[str, Any] = {**scenario.overrides, **_NOISE_ON}
+    ov: dict[str, Any] = {**scenario.overrides, **_FIXED}
     if controller is not None:
         ov["controller.kind"] = controller
     if seed is not None:
@@ -362,55 +363,32 @@ def run_one(
 ) -> dict[str, Any]:
     """One closed-loop run in simulation; returns its record (the summary's figures, the diagnosis).
 
-    Built as ``qproll run`` builds it (:mod:`qproll.cli`): the SimPlant reset with the seed, the
-    controller from ``make_controller``, the reference from the settled object pose, the loop and the
-    summary. With ``log_dir``, the run folder (``task.yaml``, ``log.npz``, ``summary.json``) is kept there
-    for ``keep_log="all"`` runs, or ``"failures"`` (grasp lost or not a success), or never (``"none"``).
+    Built, started and run as ``qproll run`` does it (:func:`qproll.apps.build.build_run`,
+    :func:`qproll.apps.run.run_and_summarize`). With ``log_dir``, the run folder (``task.yaml``,
+    ``log.npz``, ``summary.json``) is kept there for ``keep_log="all"`` runs, or ``"failures"`` (grasp
+    lost or not a success), or never (``"none"``).
     """
-    from qproll.apps.loop import run_loop
-    from qproll.apps.runlog import RunLog, RunMeta, summarize, write_summary
-    from qproll.cli import make_reference
-    from qproll.control.controller import make_controller
-    from qproll.control.kinematics import HandKinematics
-    from sim.plant import SimPlant
+    from qproll.apps.build import build_run
+    from qproll.apps.run import run_and_summarize, write_results, write_task_file
 
     task = scenario_task(task_path, scenario, controller, seed, duration_s)
     record: dict[str, Any] = {"scenario": scenario.name, "controller": controller, "seed": int(seed)}
     t_build = time.perf_counter()
-    plant = SimPlant(task, seed=task.plant.seed)
-    ctrl = None
-    try:
-        obs = plant.reset(seed=task.plant.seed)
-        kin = HandKinematics.from_task(task, joint_names=list(plant.joint_names))
-        ctrl = make_controller(task, kin)
-        ctrl.reset(obs)
-        reference = make_reference(task, np.array(plant.truth().T_wo))
-        rate = task.loop.rate_hz
-        n_ticks = max(1, round(task.run_duration_s() * rate))
-        log = RunLog.for_task(task, n_ticks, list(plant.joint_names))
+    with build_run(task) as parts:
+        _, reference = parts.start()
         record["setup_s"] = time.perf_counter() - t_build
-        result = run_loop(plant, ctrl, reference, log, task, n_ticks)
-        arrays = log.finish()
-        arrays["dt_s"] = np.float64(1.0 / rate)
-        summary = summarize(
-            arrays, RunMeta.for_run(task, result, controller=controller, plant="sim"), task.success
-        )
-        record.update({k: summary[k] for k in _KEEP})
-        record.update(_diagnose(arrays, np.asarray(plant.index.joint_range)))
-        record.update(_axis_force(arrays, task))
-        keep = keep_log == "all" or (keep_log == "failures" and not summary["success"])
-        if log_dir is not None and keep:
-            d = log_dir / f"{scenario.name}__{controller.replace('+', '_')}__s{seed}"
-            d.mkdir(parents=True, exist_ok=True)
-            (d / "task.yaml").write_text(dump_task(task, absolute_paths=True))
-            np.savez(d / "log.npz", **arrays)
-            write_summary(d / "summary.json", summary)
-            record["run_dir"] = str(d)
-    finally:
-        close = getattr(ctrl, "close", None)
-        if close is not None:
-            close()
-        plant.close()
+        outcome = run_and_summarize(task, parts.plant, parts.controller, reference)
+        joint_range = np.asarray(parts.plant.index.joint_range)  # the plant's (MuJoCo's) joint limits
+    summary = outcome.summary
+    record.update({k: summary[k] for k in _KEEP})
+    record.update(_diagnose(outcome.arrays, joint_range))
+    record.update(_axis_force(outcome.arrays, task))
+    keep = keep_log == "all" or (keep_log == "failures" and not summary["success"])
+    if log_dir is not None and keep:
+        d = log_dir / f"{scenario.name}__{controller.replace('+', '_')}__s{seed}"
+        write_task_file(d, task)
+        write_results(d, outcome)
+        record["run_dir"] = str(d)
     return record
 
 

@@ -1,8 +1,8 @@
 """The per-tick run log and the run summary computed from it.
 
 A :class:`RunLog` preallocates one array per field for the whole run (``n_ticks`` × the field's shape),
-so recording a tick only copies numbers. :meth:`RunLog.save` writes ``log.npz`` — a plain numpy archive,
-readable with ``numpy.load(path)`` and no qproll — truncated to the ticks that ran.
+so recording a tick only copies numbers. :meth:`RunLog.finish` returns the arrays of ``log.npz`` — a plain
+numpy archive, readable with ``numpy.load(path)`` and no qproll — truncated to the ticks that ran.
 
 :func:`summarize` turns a log (the arrays of ``log.npz``, or the live :class:`RunLog`) into the dict
 written as ``summary.json``. It is the only place summary figures are computed, so the summary and the
@@ -133,16 +133,13 @@ class RunMeta:
     wall_time_s: float = math.nan
 
     @classmethod
-    def for_run(
-        cls, task: Any, result: Any, controller: str | None = None, plant: str | None = None
-    ) -> RunMeta:
-        """The meta of a run of ``task`` that ended with ``result`` (a :class:`qproll.apps.loop.LoopResult`);
-        ``controller`` and ``plant`` default to the task's ``controller.kind`` and ``plant.kind``."""
+    def for_run(cls, task: Any, result: Any) -> RunMeta:
+        """The meta of a run of ``task`` that ended with ``result`` (a :class:`qproll.apps.loop.LoopResult`)."""
         return cls(
             task=task.name,
-            controller=task.controller.kind if controller is None else controller,
+            controller=task.controller.kind,
             solver=task.controller.solver.name,
-            plant=task.plant.kind if plant is None else plant,
+            plant=task.plant.kind,
             seed=task.plant.seed,
             rate_hz=task.loop.rate_hz,
             end_reason=result.end_reason.value,
@@ -157,7 +154,7 @@ class RunLog:
     ``arrays[name][k]`` is tick k of field ``name``; the loop writes into them directly. ``n`` counts the
     ticks recorded so far. ``constants`` are the arrays of :data:`CONSTANTS` (see :meth:`for_task`); the
     fields derived from others (tracking errors, friction usage and margin, cap angle and margin) are
-    computed when the log is written.
+    computed by :meth:`finish`.
     """
 
     def __init__(self, n_ticks: int, n_fingers: int, n_joints: int, constants: Mapping[str, Any]):
@@ -178,6 +175,7 @@ class RunLog:
         constants of :data:`CONSTANTS` taken from it."""
         fingers = task.hand.fingers
         constants = {
+            "dt_s": np.float64(1.0 / task.loop.rate_hz),
             "finger_names": np.array([f.name for f in fingers], dtype=str),
             "joint_names": np.array(joint_names, dtype=str),
             "friction_mu": np.float64(task.controller.friction.mu),
@@ -209,14 +207,6 @@ class RunLog:
         out.update(self.constants)
         _contact_metrics(out)
         out["qp_status_names"] = np.array(self.status_names or ["none"], dtype=str)
-        out["dt_s"] = np.float64(math.nan)
-        return out
-
-    def save(self, path: Path, dt_s: float) -> dict[str, np.ndarray]:
-        """Write ``log.npz`` (uncompressed, no pickles) and return the arrays written."""
-        out = self.finish()
-        out["dt_s"] = np.float64(dt_s)
-        np.savez(path, **out)
         return out
 
 

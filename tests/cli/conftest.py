@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from qproll.cli import execute_run, make_reference
+from qproll.apps.build import build_run
+from qproll.apps.run import execute_run
 from qproll.task.loading import load_task
 
 HERE = Path(__file__).parent
@@ -32,19 +33,21 @@ def fake_task():
 
 @pytest.fixture
 def run_fake(tmp_path):
-    """``run_fake(task, plant_kw={}, controller_kw={}, plots=False) -> (summary, out_dir, plant)``."""
+    """``run_fake(task, plant_kw={}, controller_kw={}, plots=False) -> (summary, out_dir, plant)``: the
+    fake plant and controller built and started by the run builder, then run into a folder."""
 
     def run(task, plant_kw=None, controller_kw=None, plots=False, name="run"):
-        plant = fakes_module.FakePlant(task, **(plant_kw or {}))
-        obs = plant.reset()
-        controller = fakes_module.FakeController(task, **(controller_kw or {}))
-        controller.reset(obs)
-        out = tmp_path / name
-        summary, error = execute_run(
-            task, plant, controller, make_reference(task, plant.truth().T_wo), out, plots=plots
+        parts = build_run(
+            task,
+            plant_factory=lambda t: fakes_module.FakePlant(t, **(plant_kw or {})),
+            controller_factory=lambda t, kin: fakes_module.FakeController(t, **(controller_kw or {})),
         )
+        with parts:
+            _, reference = parts.start()
+            out = tmp_path / name
+            summary, error = execute_run(task, parts.plant, parts.controller, reference, out, plots=plots)
         if error is not None:
             summary["error"] = error  # for the tests only: the exception that stopped the loop
-        return summary, out, plant
+        return summary, out, parts.plant
 
     return run

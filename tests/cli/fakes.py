@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from qproll.cli import make_reference
+from qproll.apps.build import make_reference
 from qproll.control.plant import (
     Command,
     CommandMode,

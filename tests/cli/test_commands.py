@@ -10,8 +10,11 @@ from pathlib import Path
 
 import pytest
 
+import qproll.apps.build as build
 import qproll.cli as cli
-from qproll.cli import BackendMissing, main
+import qproll.control.controller
+from qproll.apps.backend import BackendMissing, import_backend
+from qproll.cli import main
 
 HERE = Path(__file__).parent
 FAKE_TASK = HERE / "data" / "fake_spin.yaml"
@@ -19,19 +22,19 @@ FAKE_TASK = HERE / "data" / "fake_spin.yaml"
 
 @pytest.fixture
 def fake_backends(monkeypatch, fakes):
-    """``qproll run`` builds the fake plant and controller instead of sim/qproll.control.controller."""
+    """The run builder makes the fake plant and controller instead of sim's and qproll.control's."""
     made = {}
 
     def plant(task):
         made["plant"] = fakes.FakePlant(task, seed=task.plant.seed)
         return made["plant"]
 
-    def controller(task, names):
+    def controller(task, kinematics):
         made["controller"] = fakes.FakeController(task)
         return made["controller"]
 
-    monkeypatch.setattr(cli, "_make_plant", plant)
-    monkeypatch.setattr(cli, "_make_controller", controller)
+    monkeypatch.setattr(build, "make_plant", plant)
+    monkeypatch.setattr(qproll.control.controller, "make_controller", controller)
     return made
 
 
@@ -57,7 +60,7 @@ def test_controller_is_closed_when_the_run_stops_before_the_loop(
 ):
     """Ctrl-C or an error while the grasp settles: the controller is still closed (it writes the QP
     recordings), and the plant."""
-    make_plant = cli._make_plant
+    make_plant = build.make_plant
 
     def failing(task):
         p = make_plant(task)
@@ -68,28 +71,24 @@ def test_controller_is_closed_when_the_run_stops_before_the_loop(
         p.reset = reset
         return p
 
-    monkeypatch.setattr(cli, "_make_plant", failing)
+    monkeypatch.setattr(build, "make_plant", failing)
     rc = main(["run", str(FAKE_TASK), "--out", str(tmp_path / "r"), "--quiet", "--no-plots"])
     assert rc == (cli.EXIT_INTERRUPTED if failure is KeyboardInterrupt else cli.EXIT_FAILED)
     assert fake_backends["controller"].closed and fake_backends["plant"].closed
 
 
-def test_run_exit_code_when_the_criteria_fail(tmp_path, capsys, fake_backends):
+def test_run_exit_code_when_the_criteria_fail(tmp_path, monkeypatch, capsys, fake_backends):
     out = tmp_path / "r"
     # The fake plant loses a contact: the run ends early, the folder is written, exit code 1.
-    fake_backends.clear()
-    cli_make = cli._make_plant
+    make_plant = build.make_plant
 
     def losing(task):
-        p = cli_make(task)
+        p = make_plant(task)
         p.lose_contact_at_s = 0.1
         return p
 
-    cli._make_plant = losing
-    try:
-        assert main(["run", str(FAKE_TASK), "--out", str(out), "--no-plots", "--quiet"]) == 1
-    finally:
-        cli._make_plant = cli_make
+    monkeypatch.setattr(build, "make_plant", losing)
+    assert main(["run", str(FAKE_TASK), "--out", str(out), "--no-plots", "--quiet"]) == 1
     summary = json.loads((out / "summary.json").read_text())
     assert summary["end_reason"] == "grasp_lost" and not summary["success"]
     assert not (out / "plots").exists()
@@ -98,7 +97,9 @@ def test_run_exit_code_when_the_criteria_fail(tmp_path, capsys, fake_backends):
 
 def test_controller_error_exits_1_without_traceback(tmp_path, monkeypatch, capsys, fakes, fake_backends):
     monkeypatch.setattr(
-        cli, "_make_controller", lambda task, names: fakes.FakeController(task, fail_at_s=0.1)
+        qproll.control.controller,
+        "make_controller",
+        lambda task, kinematics: fakes.FakeController(task, fail_at_s=0.1),
     )
     out = tmp_path / "r"
     assert main(["run", str(FAKE_TASK), "--out", str(out), "--quiet", "--no-plots"]) == 1
@@ -148,7 +149,7 @@ def test_missing_back_end_says_so(monkeypatch, capsys):
     err = capsys.readouterr().err
     assert "qproll.apps.bench_tick.bench_tick" in err and "not part of this installation" in err
     with pytest.raises(BackendMissing, match="has no 'nothing_here'"):
-        cli._backend("qproll.task.schema", "nothing_here", "a test")
+        import_backend("qproll.task.schema", "nothing_here", "a test")
 
 
 def test_plot_redraws_a_run_folder(tmp_path, capsys, fake_task, run_fake):

@@ -105,11 +105,12 @@ def test_misspelt_key_is_rejected_by_the_schema_naming_scenario_and_path():
 def test_scenario_task_sets_noise_controller_seed_duration():
     data = _data()
     data["plant"]["sim"]["vision"] = {"noise": False}
+    data["plant"]["kind"] = "hardware"
     t = scenario_task(CYL, Scenario("x", {"plant": data["plant"]}), "feedforward", seed=7, duration_s=0.5)
-    # the comparison runs with the sensor noise on, whatever the task or the scenario says
-    assert t.plant.sim.vision.noise and t.plant.sim.tactile.noise
+    # the comparison simulates, with the sensor noise on, whatever the task or the scenario says
+    assert t.plant.kind == "sim" and t.plant.sim.vision.noise and t.plant.sim.tactile.noise
     assert t.controller.kind == "feedforward" and t.plant.seed == 7 and t.run_duration_s() == 0.5
-    for key in ("controller.kind", "plant.seed", "plant.sim.vision.noise"):
+    for key in ("controller.kind", "plant.seed", "plant.kind", "plant.sim.vision.noise"):
         with pytest.raises(OverrideError, match="set by the comparison itself"):
             Scenario("y", {key: 1})
 

@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from qproll.apps.build import make_reference
 from qproll.apps.loop import EndReason, run_loop
 from qproll.apps.runlog import RunLog, load_log
 
@@ -91,8 +92,6 @@ def test_deadline_accounting(fake_task, fakes, period_fraction, misses):
     n = 40
     log = RunLog.for_task(fake_task, n, list(plant.joint_names))
     clock = _Clock(period_fraction * dt)
-    from qproll.cli import make_reference
-
     res = run_loop(plant, ctl, make_reference(fake_task, plant.truth().T_wo), log, fake_task, n, clock=clock)
     assert res.end_reason is EndReason.COMPLETED and res.ticks == n
     a = log.arrays
@@ -110,8 +109,6 @@ def test_progress_reports_ticks_and_status(fake_task, fakes):
     calls = []
     n = 30
     log = RunLog.for_task(fake_task, n, list(plant.joint_names))
-    from qproll.cli import make_reference
-
     run_loop(
         plant,
         ctl,
@@ -159,8 +156,6 @@ def test_setup_objects_are_frozen_during_the_ticks_and_unfrozen_after(fake_task,
     ctl.step = counting_step
     n = 20
     log = RunLog.for_task(fake_task, n, list(plant.joint_names))
-    from qproll.cli import make_reference
-
     assert gc.get_freeze_count() == 0
     res = run_loop(plant, ctl, make_reference(fake_task, plant.truth().T_wo), log, fake_task, n)
     assert res.end_reason is (EndReason.COMPLETED if fail_at_s is None else EndReason.ERROR)

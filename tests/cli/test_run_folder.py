@@ -13,6 +13,8 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
+from qproll.apps.build import build_run
+from qproll.apps.run import execute_run
 from qproll.apps.runlog import CONSTANTS, FIELDS, load_log
 from qproll.task.loading import parse_task
 
@@ -161,16 +163,11 @@ class _NoTruth:
 
 
 def test_without_ground_truth_the_log_uses_the_sensors(fake_task, fakes, tmp_path):
-    from qproll.cli import execute_run, make_reference
-
-    inner = fakes.FakePlant(fake_task)
-    plant = _NoTruth(inner)
-    obs = plant.reset()
-    ctl = fakes.FakeController(fake_task)
-    ctl.reset(obs)
-    summary, error = execute_run(
-        fake_task, plant, ctl, make_reference(fake_task, obs.object.T_wo), tmp_path / "r", plots=False
-    )
+    plant_factory = lambda t: _NoTruth(fakes.FakePlant(t))  # noqa: E731
+    with build_run(fake_task, plant_factory, lambda t, kin: fakes.FakeController(t)) as parts:
+        _, reference = parts.start()
+        out = tmp_path / "r"
+        summary, error = execute_run(fake_task, parts.plant, parts.controller, reference, out, plots=False)
     assert error is None
     log = load_log(tmp_path / "r" / "log.npz")
     # λ_N = −n_a·f_a from the tactile frames equals the plant's normal force (the fake's ripple).

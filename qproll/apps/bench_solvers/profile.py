@@ -1,7 +1,8 @@
 """Where the time of one controller tick goes: the closed loop on the simulated plant, split by phase.
 
-The controller is qproll's own (``qproll.control.controller.make_controller``), run unchanged; its parts are
-wrapped with timers on the instance, so the phases are measured where the controller calls them:
+The simulated plant and the task's controller are built and started as every run is
+(:mod:`qproll.apps.build`), and the controller runs unchanged: its parts are wrapped with timers on the
+instance, so the phases are measured where the controller calls them:
 
 | phase | what is timed |
 |---|---|
@@ -19,7 +20,7 @@ wrapped with timers on the instance, so the phases are measured where the contro
 Each phase counts its own time only (a timed call inside another timed call is subtracted from the
 outer one), so the phases add up to the tick. The simulation step itself (``plant.step``) is the plant's cost, not the controller's; it is reported
 apart. The same loop with the task's controller kind set to ``feedforward`` (the paper's Ω-inversion
-baseline) gives the baseline's cost. sim is imported inside the functions (qproll does not depend on it).
+baseline) gives the baseline's cost. sim is imported by the builder only (qproll does not depend on it).
 """
 
 from __future__ import annotations
@@ -158,11 +159,9 @@ def profile_tick(
         kind: controller kind override ("qp", "feedforward" = the Ω-inversion baseline, ...).
         solver: QP solver override (``controller.solver.name``).
     """
-    from qproll.control.controller import make_controller
-    from qproll.control.kinematics import HandKinematics
+    from qproll.apps.build import build_run, make_sim_plant
     from qproll.mechanics import rates
     from qproll.task.loading import load_task
-    from sim.plant import SimPlant
 
     task = load_task(task_path)
     updates: dict[str, Any] = {}
@@ -172,7 +171,6 @@ def profile_tick(
         updates["solver"] = task.controller.solver.model_copy(update={"name": solver})
     if updates:
         task = task.model_copy(update={"controller": task.controller.model_copy(update=updates)})
-    plant = SimPlant(task, seed=task.plant.seed)
     timer = _Timer()
     # the mechanics are module functions the controller calls by attribute: wrapped for this run only
     patched = {
@@ -184,77 +182,76 @@ def profile_tick(
     for fn, phase in patched.values():
         setattr(rates, fn, timer.wrap(phase, originals[fn]))
     try:
-        obs = plant.reset(seed=task.plant.seed)
-        ctl = make_controller(task, HandKinematics.from_task(task, joint_names=list(plant.joint_names)))
-        ctl.reset(obs)
-        dt = 1.0 / task.loop.rate_hz
-        s = ctl.sensing
-        s.update = timer.wrap("sensing", s.update)
-        s.grasp_state = timer.wrap("grasp state", s.grasp_state)
-        s.kin.update = timer.wrap("kinematics", s.kin.update)
-        for name in ("_fill_raw", "_fill_params"):
-            if hasattr(ctl, name):
-                setattr(ctl, name, timer.wrap("fill", getattr(ctl, name)))
-        problem = getattr(ctl, "problem", None)
-        if problem is not None:
-            problem.assemble = timer.wrap("assembly", problem.assemble)
-            problem.assemble_full = timer.wrap("assembly", problem.assemble_full)
-            asm = getattr(problem, "assembler", None)
-            # the compiled assembler (the baseline calls it directly); the reference one is left alone,
-            # since the controller tells the two apart by identity
-            if asm is not None and asm is not getattr(problem, "reference_assembler", None):
-                problem.assembler = _CallableProxy(
-                    problem.assembler, timer.wrap("assembly", problem.assembler)
-                )
-        ctl.smoother.step = timer.wrap("ruckig", ctl.smoother.step)
-        backend_split = False
-        baseline = task.controller.kind != "qp"
-        clock = time.perf_counter_ns
-        out: dict[str, list[float]] = defaultdict(list)
-        for k in range(warmup + ticks):
-            if k == warmup and hasattr(ctl, "backend"):
-                # the workspace exists after the first solve; from here on split update and solve
-                backend_split = _instrument_backend(ctl.backend, timer)
-                ctl.backend.solve = timer.wrap("backend", ctl.backend.solve)
-            timer.acc.clear()
-            t0 = clock()
-            obs = plant.read()
-            t1 = clock()
-            cmd = ctl.step(obs)
-            t2 = clock()
-            plant.write(cmd)
-            t3 = clock()
-            plant.step(dt)
-            t4 = clock()
-            if k < warmup:
-                continue
-            a = timer.acc
-            ph = {
-                "sensor read-out": t1 - t0,
-                "grasp state": a.get("sensing", 0.0) + a.get("fill", 0.0) + a.get("grasp state", 0.0),
-                "kinematics": a.get("kinematics", 0.0),
-                "assembly": a.get("assembly", 0.0),
-                "ruckig": a.get("ruckig", 0.0),
-                "plant I/O": t3 - t2,
-            }
-            if backend_split:  # the backend's own bookkeeping around update/solve stays in "other"
-                ph["solver update"] = a.get("solver update", 0.0)
-                ph["solve"] = a.get("solve", 0.0)
-            else:  # whole backend call (or, for the baseline, the Ω inversion) as "solve"
-                ph["solve"] = a.get("backend", 0.0) + a.get("solve", 0.0)
-            inside = sum(v for key, v in ph.items() if key not in ("sensor read-out", "plant I/O"))
-            rest = (t2 - t1) - inside
-            if baseline and not ph["solve"]:
-                # the baseline's inversion runs inline in its step: it is what the timed phases leave
-                ph["solve"], rest = rest, 0.0
-            ph["other"] = rest
-            for key, v in ph.items():
-                out[key].append(v * 1e-3)
-            out["_step"].append((t2 - t1) * 1e-3)
-            out["_tick"].append((t3 - t0) * 1e-3)
-            out["_sim"].append((t4 - t3) * 1e-3)
+        with build_run(task, plant_factory=make_sim_plant) as parts:
+            parts.start()
+            plant, ctl = parts.plant, parts.controller
+            dt = 1.0 / task.loop.rate_hz
+            s = ctl.sensing
+            s.update = timer.wrap("sensing", s.update)
+            s.grasp_state = timer.wrap("grasp state", s.grasp_state)
+            s.kin.update = timer.wrap("kinematics", s.kin.update)
+            for name in ("_fill_raw", "_fill_params"):
+                if hasattr(ctl, name):
+                    setattr(ctl, name, timer.wrap("fill", getattr(ctl, name)))
+            problem = getattr(ctl, "problem", None)
+            if problem is not None:
+                problem.assemble = timer.wrap("assembly", problem.assemble)
+                problem.assemble_full = timer.wrap("assembly", problem.assemble_full)
+                asm = getattr(problem, "assembler", None)
+                # the compiled assembler (the baseline calls it directly); the reference one is left alone,
+                # since the controller tells the two apart by identity
+                if asm is not None and asm is not getattr(problem, "reference_assembler", None):
+                    problem.assembler = _CallableProxy(
+                        problem.assembler, timer.wrap("assembly", problem.assembler)
+                    )
+            ctl.smoother.step = timer.wrap("ruckig", ctl.smoother.step)
+            backend_split = False
+            baseline = task.controller.kind != "qp"
+            clock = time.perf_counter_ns
+            out: dict[str, list[float]] = defaultdict(list)
+            for k in range(warmup + ticks):
+                if k == warmup and hasattr(ctl, "backend"):
+                    # the workspace exists after the first solve; from here on split update and solve
+                    backend_split = _instrument_backend(ctl.backend, timer)
+                    ctl.backend.solve = timer.wrap("backend", ctl.backend.solve)
+                timer.acc.clear()
+                t0 = clock()
+                obs = plant.read()
+                t1 = clock()
+                cmd = ctl.step(obs)
+                t2 = clock()
+                plant.write(cmd)
+                t3 = clock()
+                plant.step(dt)
+                t4 = clock()
+                if k < warmup:
+                    continue
+                a = timer.acc
+                ph = {
+                    "sensor read-out": t1 - t0,
+                    "grasp state": a.get("sensing", 0.0) + a.get("fill", 0.0) + a.get("grasp state", 0.0),
+                    "kinematics": a.get("kinematics", 0.0),
+                    "assembly": a.get("assembly", 0.0),
+                    "ruckig": a.get("ruckig", 0.0),
+                    "plant I/O": t3 - t2,
+                }
+                if backend_split:  # the backend's own bookkeeping around update/solve stays in "other"
+                    ph["solver update"] = a.get("solver update", 0.0)
+                    ph["solve"] = a.get("solve", 0.0)
+                else:  # whole backend call (or, for the baseline, the Ω inversion) as "solve"
+                    ph["solve"] = a.get("backend", 0.0) + a.get("solve", 0.0)
+                inside = sum(v for key, v in ph.items() if key not in ("sensor read-out", "plant I/O"))
+                rest = (t2 - t1) - inside
+                if baseline and not ph["solve"]:
+                    # the baseline's inversion runs inline in its step: it is what the timed phases leave
+                    ph["solve"], rest = rest, 0.0
+                ph["other"] = rest
+                for key, v in ph.items():
+                    out[key].append(v * 1e-3)
+                out["_step"].append((t2 - t1) * 1e-3)
+                out["_tick"].append((t3 - t0) * 1e-3)
+                out["_sim"].append((t4 - t3) * 1e-3)
     finally:
-        plant.close()
         for fn, original in originals.items():
             setattr(rates, fn, original)
     return TickProfile(

@@ -2,10 +2,10 @@
 
     python -m qproll.apps.bench_solvers.record [--out problems/qpsets] [--only NAME ...] [--keep DIR]
 
-Each set is one task (optionally with settings changed, see :data:`SETS`) run by ``qproll run TASK
---record-qp FILE`` on the simulated plant — the controller's own recording hook — then cut to a window of
-consecutive ticks (warm starts need a sequence) and stored compactly (float32 values, union sparsity
-pattern). The window is the one with the most "interesting" ticks: active rows or bounds in the
+Each set is one task (optionally with settings changed, see :data:`SETS`) run as ``qproll run TASK
+--record-qp FILE`` runs it (:func:`qproll.apps.run.run_task`) on the simulated plant — the controller's
+own recording hook — then cut to a window of consecutive ticks (warm starts need a sequence) and stored
+compactly (float32 values, union sparsity pattern). The window is the one with the most "interesting" ticks: active rows or bounds in the
 reference solution, active-set changes, relaxed ticks; among equals, the earliest. The variants make
 the limits bite: the nominal tasks keep every row inactive almost all the time.
 
@@ -21,6 +21,7 @@ import sys
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +31,11 @@ import yaml
 from qproll.apps.bench_solvers.qpset import QPSet, load_set, save_set
 from qproll.apps.bench_solvers.reference import RefStatus, solve_reference
 from qproll.apps.bench_solvers.report import git_revision
+from qproll.apps.build import build_run, make_sim_plant
+from qproll.apps.run import run_task
+from qproll.task.schema import TaskConfig
 
-__all__ = ["SETS", "SetSpec", "main", "pick_window", "record_set"]
+__all__ = ["SETS", "SetSpec", "main", "pick_window", "record_set", "spec_task"]
 
 PROBLEMS = Path(__file__).resolve().parents[3] / "problems"
 
@@ -92,6 +96,19 @@ def _variant_yaml(task_path: Path, overrides: dict[str, Any], out: Path) -> Path
     return out
 
 
+def spec_task(spec: SetSpec, tmp: Path) -> TaskConfig:
+    """The task of a set: the shipped task file with the set's overrides (a variant file in ``tmp``) and
+    run length."""
+    from qproll.task.loading import load_task
+
+    task_path = PROBLEMS / spec.task
+    if spec.overrides:
+        task_path = _variant_yaml(task_path, spec.overrides, tmp / f"{spec.name}.yaml")
+    task = load_task(task_path)
+    task.loop.duration_s = spec.duration_s
+    return task
+
+
 def _interest(qps: QPSet) -> np.ndarray:
     """Per tick: 1 for an active row/bound in the reference, +1 for an active-set change, +2 for a
     relaxed or infeasible tick."""
@@ -125,40 +142,23 @@ def pick_window(score: np.ndarray, length: int, skip: int) -> int:
 
 def record_set(spec: SetSpec, out_dir: Path, keep: Path | None = None, settle_ticks: int = 25) -> Path:
     """Run the task of ``spec`` with the recording hook, cut the window, write ``out_dir/<name>.npz``."""
-    from qproll import cli
-
     if spec.form == "full":
-        full, rc = record_full_form(spec), 0
-        start = pick_window(_interest(full), spec.ticks, settle_ticks)
-        return _save_window(spec, full, start, rc, out_dir)
-    with tempfile.TemporaryDirectory() as tmp:
-        tmpd = Path(tmp)
-        task = PROBLEMS / spec.task
-        if spec.overrides:
-            task = _variant_yaml(task, spec.overrides, tmpd / f"{spec.name}.yaml")
-        rec = (keep / f"{spec.name}_full.npz") if keep else tmpd / "rec.npz"
-        rc = cli.main(
-            [
-                "run",
-                str(task),
-                "--record-qp",
-                str(rec),
-                "--duration",
-                str(spec.duration_s),
-                "--out",
-                str(tmpd / "run"),
-                "--no-plots",
-                "--quiet",
-            ]
-        )
-        if not rec.exists():
-            raise RuntimeError(f"{spec.name}: the run (exit code {rc}) recorded no QPs")
-        full = load_set(rec, name=spec.name)
+        full, run = record_full_form(spec), {}
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            rec = (keep / f"{spec.name}_full.npz") if keep else Path(tmp) / "rec.npz"
+            summary, _ = run_task(spec_task(spec, Path(tmp)), Path(tmp) / "run", record_qp=rec, plots=False)
+            if not rec.exists():
+                raise RuntimeError(f"{spec.name}: the run ({summary['end_reason']}) recorded no QPs")
+            full = load_set(rec, name=spec.name)
+        run = {"run_end_reason": summary["end_reason"], "run_success": summary["success"]}
     start = pick_window(_interest(full), spec.ticks, settle_ticks)
-    return _save_window(spec, full, start, rc, out_dir)
+    return _save_window(spec, full, start, run, out_dir)
 
 
-def _save_window(spec: SetSpec, full: QPSet, start: int, rc: int, out_dir: Path) -> Path:
+def _save_window(spec: SetSpec, full: QPSet, start: int, run: dict[str, Any], out_dir: Path) -> Path:
+    """Write the window of ``full`` from tick ``start`` with the set's provenance (``run``: how the
+    recording run ended, when it was a whole run)."""
     qps = full.subset(slice(start, start + spec.ticks), name=spec.name)
     qps.meta.update(
         {
@@ -167,7 +167,7 @@ def _save_window(spec: SetSpec, full: QPSet, start: int, rc: int, out_dir: Path)
             "duration_s": spec.duration_s,
             "window_start_tick": start,
             "recorded_ticks": len(full),
-            "run_exit_code": rc,
+            **run,
             "description": spec.why,
             "form": spec.form,
             "regenerate": f"python -m qproll.apps.bench_solvers.record --only {spec.name}",
@@ -177,29 +177,20 @@ def _save_window(spec: SetSpec, full: QPSet, start: int, rc: int, out_dir: Path)
     return save_set(qps, out_dir / f"{spec.name}.npz", dtype=np.float32)
 
 
-def record_full_form(spec: SetSpec, warmup: int = 25) -> QPSet:
+def record_full_form(spec: SetSpec) -> QPSet:
     """The *full* formulation (θ̇, V_f, ζ, Ḟ, λ̇ with the rate equations E1–E6 as equality rows) of the
     task's ticks: the QP controller run closed loop with ``formulation="full"``, recording what its full-form
     backend is handed. The controller itself records only the condensed QP; this form is the one it
     falls back to near singular grasps, and the size the stack notes' solver table was measured on."""
     from qproll.apps.bench_solvers.qpset import QPSetRecorder, names_from_blocks
     from qproll.control.controller import QPController
-    from qproll.control.kinematics import HandKinematics
-    from qproll.task.loading import load_task
-    from sim.plant import SimPlant
 
     with tempfile.TemporaryDirectory() as tmp:
-        task_path = PROBLEMS / spec.task
-        if spec.overrides:
-            task_path = _variant_yaml(task_path, spec.overrides, Path(tmp) / "task.yaml")
-        task = load_task(task_path)
-    plant = SimPlant(task, seed=task.plant.seed)
-    try:
-        obs = plant.reset(seed=task.plant.seed)
-        ctl = QPController(
-            task, HandKinematics.from_task(task, joint_names=list(plant.joint_names)), formulation="full"
-        )
-        ctl.reset(obs)
+        task = spec_task(spec, Path(tmp))
+    full_form = partial(QPController, formulation="full")
+    with build_run(task, plant_factory=make_sim_plant, controller_factory=full_form) as parts:
+        plant, ctl = parts.plant, parts.controller
+        obs, _ = parts.start()
         full = ctl.problem.full_qp
         rec = QPSetRecorder(
             Path(spec.name),  # never written: the caller cuts and saves the window
@@ -233,8 +224,6 @@ def record_full_form(spec: SetSpec, warmup: int = 25) -> QPSet:
                 backend.solve = recording(backend.solve)
             plant.step(dt)
             obs = plant.read()
-    finally:
-        plant.close()
     return rec.to_set(spec.name)
 
 
