@@ -1,6 +1,7 @@
 # Stress scenarios of problems/cylinder_spin.yaml for `qproll compare` (qproll.apps.compare).
-# Each scenario is a set of overrides of the task file (dotted key paths, [i] list indices, [*] every
-# element), applied before the task is validated. Sensor noise is on in every run (seeded by plant.seed).
+# Each scenario is a set of overrides of the task file (qproll.task.overrides: dotted key paths, [i] list
+# indices, [*] every element), applied before the task is validated. Every run is simulated with the sensor
+# noise on (seeded by plant.seed).
 # The nominal motion is ±0.35 rad about the support axis over 7 s; in it each j0 joint turns ≈ 0.48 rad per
 # radian of object rotation and the contact moves ≈ 0.71 rad over the dome per radian, so ±1.35 rad brings
 # j0 to ≈ 0.65 rad (limit 0.7, 0.68 after the position margin) and the contact to ≈ 0.96 rad from the dome

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-import yaml
 
 from qproll.apps.bench_solvers.qpset import load_set
-from qproll.apps.bench_solvers.record import PROBLEMS, SETS, _variant_yaml, pick_window
+from qproll.apps.bench_solvers.record import PROBLEMS, SETS, pick_window, spec_task
+from qproll.task.loading import load_task
 
 
 def test_window_has_the_most_interesting_ticks():
@@ -17,13 +17,15 @@ def test_window_has_the_most_interesting_ticks():
     assert pick_window(np.ones(8), 10, skip=5) == 0  # shorter than a window: everything
 
 
-def test_variant_applies_overrides_and_keeps_the_model(tmp_path):
+def test_variant_applies_overrides_and_keeps_the_model():
     spec = next(s for s in SETS if s.overrides)
-    out = _variant_yaml(PROBLEMS / spec.task, spec.overrides, tmp_path / "v.yaml")
-    data = yaml.safe_load(out.read_text())
-    assert data["hand"]["joint_limits"]["max_acceleration_rad_s2"] == 5.0
-    assert data["controller"]["normal_force"]["min_n"] == 1.37
-    assert (tmp_path / data["hand"]["model_file"]).exists()  # absolute now
+    task = spec_task(spec)
+    assert task.hand.joint_limits.max_acceleration_rad_s2 == 5.0
+    assert task.controller.normal_force.min_n == 1.37
+    assert task.run_duration_s() == spec.duration_s
+    assert task.model_path().is_file()  # relative to the shipped task's folder
+    plain = load_task(PROBLEMS / spec.task)
+    assert plain.hand.joint_limits.max_acceleration_rad_s2 != 5.0  # the variant differs from the file
 
 
 def test_reads_the_controllers_recording(tmp_path):

@@ -1,5 +1,6 @@
-"""qproll.apps.compare: the override mechanism, the aggregation, and one short real comparison in which the
-physics makes the difference (a wide, quick turn: the baseline's grip decays as the fingertips roll)."""
+"""qproll.apps.compare: the override mechanism (qproll.task.overrides), the aggregation, and one short real
+comparison in which the physics makes the difference (a wide, quick turn: the baseline's grip decays as the
+fingertips roll)."""
 
 from __future__ import annotations
 
@@ -10,18 +11,16 @@ import pytest
 import yaml
 
 from qproll.apps.compare import (
-    OverrideError,
     Scenario,
     aggregate,
-    apply_overrides,
     compare,
     default_scenario_file,
     load_scenarios,
     main,
     markdown_table,
-    parse_path,
     scenario_task,
 )
+from qproll.task.overrides import OverrideError, apply_overrides, parse_path
 from qproll.task.schema import ConfigError
 
 REPO = Path(__file__).parents[2]
@@ -211,17 +210,17 @@ def test_qp_keeps_the_grasp_where_the_baseline_loses_it():
 
 def test_main_writes_json_and_markdown(tmp_path, monkeypatch):
     """The command line, with the runs replaced (their content is tested above)."""
-    import qproll.apps.compare as cmp_mod
+    import qproll.apps.compare.cli as compare_cli
 
     def fake_compare(task_path, controllers, seeds, scenarios, *a, **k):
         return [
             _rec(s.name, c, seed, True, True, 0.01, 1.0, 1e-4)
             for s in scenarios
             for c in controllers
-            for seed in cmp_mod._seed_list(seeds)
+            for seed in compare_cli.seed_list(seeds)
         ]
 
-    monkeypatch.setattr(cmp_mod, "compare", fake_compare)
+    monkeypatch.setattr(compare_cli, "compare", fake_compare)
     out = tmp_path / "cmp"
     rc = main([str(CYL), "--controllers", "qp,feedforward", "--seeds", "2", "--scenarios", "nominal,wide",
                "--out", str(out), "--quiet"])  # fmt: skip

@@ -16,7 +16,6 @@ loaded machine could change a tick. Each set records the task, settings and wind
 from __future__ import annotations
 
 import argparse
-import copy
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -26,13 +25,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from qproll.apps.bench_solvers.qpset import QPSet, load_set, save_set
 from qproll.apps.bench_solvers.reference import RefStatus, solve_reference
-from qproll.apps.bench_solvers.report import git_revision
 from qproll.apps.build import build_run, make_sim_plant
+from qproll.apps.revision import git_revision
 from qproll.apps.run import run_task
+from qproll.task.overrides import load_task_with_overrides
 from qproll.task.schema import TaskConfig
 
 __all__ = ["SETS", "SetSpec", "main", "pick_window", "record_set", "spec_task"]
@@ -42,7 +41,8 @@ PROBLEMS = Path(__file__).resolve().parents[3] / "problems"
 
 @dataclass(frozen=True)
 class SetSpec:
-    """One shipped set: task file, settings changed (dotted keys), run length, window length [ticks]."""
+    """One shipped set: task file, settings changed (override paths, :mod:`qproll.task.overrides`), run
+    length, window length [ticks]."""
 
     name: str
     task: str
@@ -78,35 +78,10 @@ SETS: tuple[SetSpec, ...] = (
 )
 
 
-def _set_dotted(d: dict[str, Any], key: str, value: Any) -> None:
-    parts = key.split(".")
-    for p in parts[:-1]:
-        d = d.setdefault(p, {})
-    d[parts[-1]] = value
-
-
-def _variant_yaml(task_path: Path, overrides: dict[str, Any], out: Path) -> Path:
-    """The task with ``overrides`` applied, written to ``out`` (model file made absolute)."""
-    data = yaml.safe_load(task_path.read_text())
-    data = copy.deepcopy(data)
-    data["hand"]["model_file"] = str((task_path.parent / data["hand"]["model_file"]).resolve())
-    for key, value in overrides.items():
-        _set_dotted(data, key, value)
-    out.write_text(yaml.safe_dump(data, sort_keys=False))
-    return out
-
-
-def spec_task(spec: SetSpec, tmp: Path) -> TaskConfig:
-    """The task of a set: the shipped task file with the set's overrides (a variant file in ``tmp``) and
-    run length."""
-    from qproll.task.loading import load_task
-
-    task_path = PROBLEMS / spec.task
-    if spec.overrides:
-        task_path = _variant_yaml(task_path, spec.overrides, tmp / f"{spec.name}.yaml")
-    task = load_task(task_path)
-    task.loop.duration_s = spec.duration_s
-    return task
+def spec_task(spec: SetSpec) -> TaskConfig:
+    """The task of a set: the shipped task file with the set's overrides and run length."""
+    overrides = {**spec.overrides, "loop.duration_s": spec.duration_s}
+    return load_task_with_overrides(PROBLEMS / spec.task, overrides, f"QP set {spec.name}")
 
 
 def _interest(qps: QPSet) -> np.ndarray:
@@ -147,7 +122,7 @@ def record_set(spec: SetSpec, out_dir: Path, keep: Path | None = None, settle_ti
     else:
         with tempfile.TemporaryDirectory() as tmp:
             rec = (keep / f"{spec.name}_full.npz") if keep else Path(tmp) / "rec.npz"
-            summary, _ = run_task(spec_task(spec, Path(tmp)), Path(tmp) / "run", record_qp=rec, plots=False)
+            summary, _ = run_task(spec_task(spec), Path(tmp) / "run", record_qp=rec, plots=False)
             if not rec.exists():
                 raise RuntimeError(f"{spec.name}: the run ({summary['end_reason']}) recorded no QPs")
             full = load_set(rec, name=spec.name)
@@ -185,8 +160,7 @@ def record_full_form(spec: SetSpec) -> QPSet:
     from qproll.apps.bench_solvers.qpset import QPSetRecorder, names_from_blocks
     from qproll.control.controller import QPController
 
-    with tempfile.TemporaryDirectory() as tmp:
-        task = spec_task(spec, Path(tmp))
+    task = spec_task(spec)
     full_form = partial(QPController, formulation="full")
     with build_run(task, plant_factory=make_sim_plant, controller_factory=full_form) as parts:
         plant, ctl = parts.plant, parts.controller

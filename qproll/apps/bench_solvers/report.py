@@ -8,7 +8,6 @@ import importlib.metadata as _md
 import json
 import os
 import platform
-import subprocess
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from qproll.apps.bench_solvers.qpset import QPSet
 from qproll.apps.bench_solvers.runner import COLUMNS, TickResult
 from qproll.apps.bench_solvers.settings import Level, casadi_options, qpsolvers_settings, solver_settings
 from qproll.apps.bench_solvers.stats import SHIFT_US, TIME_LIMIT_US, Summary
+from qproll.apps.revision import git_revision
 
 __all__ = ["SUCCESS_FOR_HEADLINE", "environment", "headline", "read_csv", "write_csv", "write_report"]
 
@@ -73,22 +73,6 @@ def _cpu() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
-
-
-def git_revision() -> str:
-    """The git revision of this checkout (short hash), or "unknown"."""
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).parent,
-            check=False,
-        )
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def environment() -> dict[str, str]:
