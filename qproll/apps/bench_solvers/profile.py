@@ -194,16 +194,15 @@ def profile_tick(
             problem = ctl.problem
             for name in ("set_physics", "desired_twist"):  # the slow path's parameter fill
                 setattr(problem, name, timer.wrap("fill", getattr(problem, name)))
-            if problem is not None:
-                problem.assemble = timer.wrap("assembly", problem.assemble)
-                problem.assemble_full = timer.wrap("assembly", problem.assemble_full)
-                asm = getattr(problem, "assembler", None)
-                # the compiled assembler (the baseline calls it directly); the reference one is left alone,
-                # since the controller tells the two apart by identity
-                if asm is not None and asm is not getattr(problem, "reference_assembler", None):
-                    problem.assembler = _CallableProxy(
-                        problem.assembler, timer.wrap("assembly", problem.assembler)
-                    )
+            problem.assemble = timer.wrap("assembly", problem.assemble)
+            problem.assemble_full = timer.wrap("assembly", problem.assemble_full)
+            asm = getattr(problem, "assembler", None)
+            # the compiled assembler (the baseline calls it directly); the reference one is left alone,
+            # since the controller tells the two apart by identity
+            if asm is not None and asm is not getattr(problem, "reference_assembler", None):
+                problem.assembler = _CallableProxy(
+                    problem.assembler, timer.wrap("assembly", problem.assembler)
+                )
             ctl.smoother.step = timer.wrap("ruckig", ctl.smoother.step)
             backend_split = False
             baseline = task.controller.kind != "qp"

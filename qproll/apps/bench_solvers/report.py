@@ -61,7 +61,7 @@ def read_csv(path: Path) -> list[TickResult]:
 
 def _cell(v: Any) -> Any:
     if isinstance(v, float):
-        return "" if np.isnan(v) else f"{v:.6g}"
+        return "" if np.isnan(v) else repr(v)  # full precision: a report rebuilt from the CSV is the same
     return v
 
 
