@@ -221,21 +221,15 @@ class JointState:
     last_cmd_seq: int = 0
 
     def pack_payload(self) -> bytes:
-        n = np.asarray(self.q).size
-        return (
-            self._HEAD.pack(n, int(self.state), int(self.reason), self.last_cmd_seq)
-            + _vec(self.q, n, "q").tobytes()
-            + _vec(self.dq, n, "dq").tobytes()
-        )
+        head = (int(self.state), int(self.reason), self.last_cmd_seq)
+        return _pack_joint_vectors(self._HEAD, head, self.q, self.dq, ("q", "dq"))
 
     @classmethod
     def parse_payload(cls, p: bytes, stream: int) -> JointState:
-        n = _joint_count(p, cls._HEAD.size, 2)
-        _, state, reason, last = cls._HEAD.unpack_from(p)
-        h = cls._HEAD.size
+        (state, reason, last), q, dq = _parse_joint_vectors(p, cls._HEAD, ("q", "dq"))
         return cls(
-            q=_f8(p, h, n, "q"),
-            dq=_f8(p, h + 8 * n, n, "dq"),
+            q=q,
+            dq=dq,
             state=_enum(HandState, state, "hand state"),
             reason=_enum(TerminationReason, reason, "reason"),
             last_cmd_seq=last,
@@ -255,21 +249,15 @@ class JointCommand:
     reason: TerminationReason = TerminationReason.NONE  # why HOLD/STOP (NONE while tracking)
 
     def pack_payload(self) -> bytes:
-        n = np.asarray(self.q_des).size
-        return (
-            self._HEAD.pack(n, int(self.mode), int(self.reason))
-            + _vec(self.q_des, n, "q_des").tobytes()
-            + _vec(self.dq_des, n, "dq_des").tobytes()
-        )
+        head = (int(self.mode), int(self.reason))
+        return _pack_joint_vectors(self._HEAD, head, self.q_des, self.dq_des, ("q_des", "dq_des"))
 
     @classmethod
     def parse_payload(cls, p: bytes, stream: int) -> JointCommand:
-        n = _joint_count(p, cls._HEAD.size, 2)
-        _, mode, reason = cls._HEAD.unpack_from(p)
-        h = cls._HEAD.size
+        (mode, reason), q_des, dq_des = _parse_joint_vectors(p, cls._HEAD, ("q_des", "dq_des"))
         return cls(
-            q_des=_f8(p, h, n, "q_des"),
-            dq_des=_f8(p, h + 8 * n, n, "dq_des"),
+            q_des=q_des,
+            dq_des=dq_des,
             mode=_enum(WireMode, mode, "command mode"),
             reason=_enum(TerminationReason, reason, "command reason"),
         )
@@ -526,15 +514,28 @@ def _fixed(p: bytes, size: int) -> None:
         raise MalformedPayload(f"payload of {len(p)} bytes, expected {size}")
 
 
-def _joint_count(p: bytes, head: int, n_vectors: int) -> int:
-    if len(p) < head:
+def _pack_joint_vectors(
+    head: struct.Struct, fields: tuple[int, ...], a: np.ndarray, b: np.ndarray, names: tuple[str, str]
+) -> bytes:
+    """A JOINT_STATE or JOINT_COMMAND payload: ``head`` (the joint count, then ``fields``), then the two
+    joint vectors ``a`` and ``b``."""
+    n = np.asarray(a).size
+    return head.pack(n, *fields) + _vec(a, n, names[0]).tobytes() + _vec(b, n, names[1]).tobytes()
+
+
+def _parse_joint_vectors(
+    p: bytes, head: struct.Struct, names: tuple[str, str]
+) -> tuple[tuple[int, ...], np.ndarray, np.ndarray]:
+    """The inverse of :func:`_pack_joint_vectors`: (the head's fields after the joint count, a, b)."""
+    h = head.size
+    if len(p) < h:
         raise MalformedPayload("payload shorter than its fixed part")
-    (n,) = struct.unpack_from("<H", p)
+    n, *fields = head.unpack_from(p)
     if not 1 <= n <= MAX_JOINTS:
         raise MalformedPayload(f"joint count {n} outside 1..{MAX_JOINTS}")
-    if len(p) != head + 8 * n_vectors * n:
+    if len(p) != h + 16 * n:
         raise MalformedPayload(f"payload of {len(p)} bytes does not match {n} joints")
-    return n
+    return tuple(fields), _f8(p, h, n, names[0]), _f8(p, h + 8 * n, n, names[1])
 
 
 # --------------------------------------------------------------------------------------------------
