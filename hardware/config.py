@@ -36,6 +36,10 @@ class HardwareConfig(BaseModel):
     # -- loop --------------------------------------------------------------------------------------
     rate_hz: Pos = 500.0  # the command rate; should equal the task's loop.rate_hz
     realtime_priority: int | None = Field(None, ge=1, le=99)  # SCHED_FIFO for the loop and I/O threads
+    # With the emulator only: step() advances the hand's clock itself and waits for the hand to get there,
+    # and the supervisor runs on that clock, so a run does not depend on the machine's speed
+    # (docs/protocol.md, "Lockstep"). A real hand keeps its own time: the driver refuses it.
+    lockstep: bool = False
 
     # -- joint limits [rad] --------------------------------------------------------------------------
     hard_min_rad: list[float] | None = None  # None: from the hand; if given, must lie inside the hand's

@@ -16,6 +16,13 @@ Clocks: readings carry capture times on the hand's clock. The driver estimates t
 joint states of the last ~0.5 s, so a hand clock that falls behind is followed within that window. A reading's
 age is ``hand_now − t_capture``: it grows when the hand stops sending (dead) and when it keeps re-sending
 the same data (frozen), both of which make it stale.
+
+Lockstep (``HardwareConfig.lockstep``, with the emulator in lockstep): the hand's clock is the only clock.
+``step(dt)`` sends a heartbeat stamped with the hand's clock + ``dt``, waits for the hand's heartbeat saying
+it got there, then runs the period's duties (stale policy, watchdog) at that time; the supervisor and
+every reading's age use the hand's clock, and requests are sent once. There is no I/O thread: nothing
+happens between the caller's calls, and the caller receives the datagrams while it waits for an answer.
+The wall clock then only bounds those waits (``connect_timeout_s``).
 """
 
 from __future__ import annotations
@@ -88,7 +95,8 @@ class HandDriver:
 
     Args:
         config: a :class:`HardwareConfig` or the dict of the task's ``plant.hardware`` section.
-        clock: monotonic wall clock [s] (injected for tests).
+        clock: monotonic wall clock [s] (injected for tests): the pacing of ``step()``, every wait for the
+            hand and, in real time, the supervisor's clock.
     """
 
     def __init__(
@@ -106,6 +114,7 @@ class HandDriver:
         self._stop_io = threading.Event()
         self._hand_session: int | None = None
         self._acks: dict[tuple[int, int], P.Ack] = {}
+        self._awaited: tuple[int, int] | None = None  # (type, seq) of the request waiting for its ACK
         self.hand_state = HandState.IDLE
         self.hand_reason = TerminationReason.NONE
         self.command_log: list[CommandLogRow] = []
@@ -137,16 +146,17 @@ class HandDriver:
             self.cfg.bind_host, self.cfg.bind_port, peer=(self.cfg.hand_host, self.cfg.hand_port), key=key
         )
         self._stop_io.clear()
-        # The I/O thread must get the GIL within a fraction of a period, not after the default 5 ms.
-        sys.setswitchinterval(min(sys.getswitchinterval(), self.cfg.period_s / 4))
-        self._thread = threading.Thread(target=self._io_loop, name="hand-driver-io", daemon=True)
-        self._thread.start()
+        if not self.cfg.lockstep:
+            # The I/O thread must get the GIL within a fraction of a period, not after the default 5 ms.
+            sys.setswitchinterval(min(sys.getswitchinterval(), self.cfg.period_s / 4))
+            self._thread = threading.Thread(target=self._io_loop, name="hand-driver-io", daemon=True)
+            self._thread.start()
         try:
             deadline = self.clock() + self.cfg.connect_timeout_s
             with self._cv:
                 while self.info is None:
                     self._send(P.Control(P.ControlAction.HELLO))
-                    self._cv.wait(_RETRY_S)
+                    self._wait(_RETRY_S)
                     if self.clock() > deadline:
                         raise HardwareError(
                             f"no HAND_INFO from {self.cfg.hand_host}:{self.cfg.hand_port} "
@@ -154,7 +164,7 @@ class HandDriver:
                         )
                 info = self.info
                 limits = Limits.resolve(self.cfg, info.hard_min_rad, info.hard_max_rad)
-                self.sup = Supervisor(limits, self.cfg, info.n_fingers, self.clock)
+                self.sup = Supervisor(limits, self.cfg, info.n_fingers, self._now)
                 self._clear_readings()
                 if info.state is HandState.ESTOP:
                     self._note(self.sup.estop("e-stop latched on the hand"))
@@ -202,26 +212,11 @@ class HandDriver:
             )
             safe = np.clip(safe, L.soft_min, L.soft_max)
         if can_move:
-            frac = self.cfg.shutdown_speed_fraction
-            traj = shutdown_trajectory(q0, safe, frac * L.v_max, frac * L.a_max, self.cfg.period_s)
-            t_end = self.clock() + self.cfg.shutdown_timeout_s
-            self._next_deadline = None
-            stopped = (SupervisorState.ESTOP, SupervisorState.STOP)
-            for q in traj:
-                # The shutdown goes through the same clamps and rate limits as any command.
-                self.write(Command(self.time, q, np.zeros_like(q)))
-                self.step(self.cfg.period_s)
-                if self.clock() > t_end or sup.state in stopped:
-                    break
-            # A late tick (repeat) or a rate limit may leave the stream short of the end: keep asking for
-            # the safe posture itself until it is applied exactly (bounded by shutdown_timeout_s).
-            while (
-                not np.array_equal(sup.last_applied, safe)
-                and self.clock() <= t_end
-                and sup.state not in stopped
-            ):
-                self.write(Command(self.time, safe, np.zeros_like(safe)))
-                self.step(self.cfg.period_s)
+            try:
+                self._move_to(q0, safe)
+            except HardwareError as e:
+                # Only a lockstep step() raises here: the hand no longer answers its clock.
+                log.warning("shutdown motion cut short: %s", e)
         with self._lock:
             reached = np.allclose(sup.last_applied, safe, rtol=0.0, atol=1e-12)
             why = (
@@ -234,6 +229,29 @@ class HandDriver:
         except HardwareError as e:
             log.warning("hand did not acknowledge DEACTIVATE: %s", e)
         self._phase = "inactive"
+
+    def _move_to(self, q0: np.ndarray, safe: np.ndarray) -> None:
+        """The shutdown motion from ``q0`` to ``safe`` [rad] along the shutdown trajectory, through the same
+        clamps and rate limits as any command, bounded by ``shutdown_timeout_s``."""
+        sup = self._sup()
+        L = sup.limits
+        frac = self.cfg.shutdown_speed_fraction
+        traj = shutdown_trajectory(q0, safe, frac * L.v_max, frac * L.a_max, self.cfg.period_s)
+        t_end = self._now() + self.cfg.shutdown_timeout_s
+        self._next_deadline = None
+        stopped = (SupervisorState.ESTOP, SupervisorState.STOP)
+        for q in traj:
+            self.write(Command(self.time, q, np.zeros_like(q)))
+            self.step(self.cfg.period_s)
+            if self._now() > t_end or sup.state in stopped:
+                break
+        # A late tick (repeat) or a rate limit may leave the stream short of the end: keep asking for the
+        # safe posture itself until it is applied exactly (bounded by shutdown_timeout_s).
+        while (
+            not np.array_equal(sup.last_applied, safe) and self._now() <= t_end and sup.state not in stopped
+        ):
+            self.write(Command(self.time, safe, np.zeros_like(safe)))
+            self.step(self.cfg.period_s)
 
     def close(self) -> None:
         """Deactivate (safe posture) if active, stop the I/O thread and close the socket."""
@@ -278,12 +296,10 @@ class HandDriver:
             )
         if self._phase == "active":
             self.deactivate()
+        # The new session is adopted as its ACK is received (_on_packet), before any reading of it.
         ack = self._request(P.Control(P.ControlAction.RESET, (seed or 0) & 0xFFFFFFFF))
         if ack.result is not P.AckResult.OK:
             raise HardwareError("the hand refused RESET")
-        with self._lock:
-            self._hand_session = ack.session
-            self._clear_readings()
         self._phase = "inactive"
         self.activate()
         return self.read()
@@ -333,11 +349,16 @@ class HandDriver:
         """Wait until the next tick deadline (``duration_s`` [s] after the previous one) on the wall clock.
 
         A call that arrives after its deadline counts as a deadline miss; if it is more than a whole period
-        late the schedule restarts from now rather than trying to catch up with a burst.
+        late the schedule restarts from now rather than trying to catch up with a burst. In lockstep the
+        hand's clock is advanced by ``duration_s`` instead (:meth:`_step_lockstep`).
         """
         now = self.clock()
         if abs(duration_s - self.cfg.period_s) > 1e-9:
             self._adopt_period(duration_s)
+        if self.cfg.lockstep:
+            self.steps += 1
+            self._step_lockstep(duration_s)
+            return
         if self._next_deadline is None:
             self._next_deadline = now + duration_s
         target = self._next_deadline
@@ -349,6 +370,29 @@ class HandDriver:
         late = self.clock() - target
         self.step_lateness_s.append(late)
         self._next_deadline = target + duration_s if late < duration_s else self.clock() + duration_s
+
+    def _step_lockstep(self, duration_s: float) -> None:
+        """Ask the hand to advance its clock by ``duration_s`` [s], wait until its heartbeat says it has,
+        then run the period's duties at the new time."""
+        tol = 0.5 / self._info().rate_hz  # the hand's clock moves in whole hand ticks
+        deadline = self.clock() + self.cfg.connect_timeout_s
+        with self._cv:
+            target = self._hand_now() + duration_s
+            self._send(P.Heartbeat(P.Role.CONTROLLER), target)
+            while self._hand_now() < target - tol:
+                left = deadline - self.clock()
+                if left <= 0.0:
+                    raise HardwareError(
+                        f"the hand did not advance its clock to {target:.6f} s within "
+                        f"{self.cfg.connect_timeout_s} s (lockstep)"
+                    )
+                self._wait(left)
+            if self._hand_now() > target + tol:
+                raise HardwareError(
+                    f"the hand's clock is at {self._hand_now():.6f} s, past the {target:.6f} s it was asked "
+                    "for: it keeps its own time (lockstep needs the emulator in lockstep mode)"
+                )
+            self._periodic()
 
     def _adopt_period(self, duration_s: float) -> None:
         # The loop's period is the command period: the watchdog and rate limits must use it, whatever
@@ -406,6 +450,7 @@ class HandDriver:
             late = np.asarray(self.step_lateness_s)
             return {
                 "transport": self.ep.counters.as_dict() if self.ep else {},
+                "lockstep": self.cfg.lockstep,
                 "supervisor_state": self.sup.state.value if self.sup else None,
                 "termination_reason": self.termination_reason.name,
                 "hand_state": self.hand_state.name,
@@ -479,6 +524,7 @@ class HandDriver:
             for i in range(nf)
         ]
         self._object = ObjectPoseReading(never, -1, False, np.eye(4), True)
+        self._t_hand: float | None = None  # lockstep: the hand's clock, from its latest heartbeat
         self._offset: float | None = None
         self._offset_buckets: deque[list[float]] = deque(maxlen=_OFFSET_BUCKETS)
 
@@ -493,14 +539,22 @@ class HandDriver:
         self._offset = max(v for _, v in b)
 
     def _hand_now(self) -> float:
+        if self.cfg.lockstep:
+            # Unknown until the hand's first heartbeat: the requests before it are stamped 0.
+            return 0.0 if self._t_hand is None else self._t_hand
         now = self.clock()
         if self._offset is None:
             return now
         return now + self._offset
 
-    def _send(self, body: P.Message) -> int:
+    def _now(self) -> float:
+        """The supervisor's clock [s]: the wall clock, or in lockstep the hand's."""
+        return self._hand_now() if self.cfg.lockstep else self.clock()
+
+    def _send(self, body: P.Message, t_capture: float | None = None) -> int:
+        """Send ``body`` stamped ``t_capture`` (default: the hand clock now); returns its sequence number."""
         assert self.ep is not None
-        return self.ep.send(body, self._hand_now())
+        return self.ep.send(body, self._hand_now() if t_capture is None else t_capture)
 
     def _send_output(self, out: SupervisorOutput, desired: Command | None) -> None:
         c = out.command
@@ -552,15 +606,18 @@ class HandDriver:
                 log.warning("supervisor %s at t=%.4f: %s", iv.kind, iv.t, iv.reason)
 
     def _request(self, body: P.Control | P.EStop) -> P.Ack:
-        """Send a CONTROL or ESTOP until its ACK arrives (UDP may lose either)."""
+        """Send a CONTROL or ESTOP until its ACK arrives (UDP may lose either). In lockstep it is sent once:
+        nothing loses it there, and a resend would depend on the wall clock."""
         deadline = self.clock() + self.cfg.connect_timeout_s
+        retry_s = self.cfg.connect_timeout_s if self.cfg.lockstep else _RETRY_S
         with self._cv:
             while True:
                 seq = self._send(body)
                 key = (int(body.TYPE), seq)
-                t_retry = self.clock() + _RETRY_S
+                self._awaited = key
+                t_retry = self.clock() + retry_s
                 while key not in self._acks and self.clock() < t_retry:
-                    self._cv.wait(t_retry - self.clock())
+                    self._wait(t_retry - self.clock())
                 if key in self._acks:
                     return self._acks.pop(key)
                 if self.clock() > deadline:
@@ -582,13 +639,33 @@ class HandDriver:
                     # The ACK said ACTIVE, but a joint state sent before it may still be in flight: wait
                     # for the hand's own report, so the first observation does not say "hand idle".
                     missing.append("a joint state reporting ACTIVE")
+                if self.cfg.lockstep and self._t_hand is None:
+                    missing.append("the hand's clock (heartbeat)")
                 if not missing:
                     return
                 if self.clock() > deadline:
                     raise HardwareError(
                         f"no first reading of {', '.join(missing)} within {self.cfg.connect_timeout_s} s"
                     )
-                self._cv.wait(0.01)
+                self._wait(0.01)
+
+    def _wait(self, timeout_s: float) -> None:
+        """Wait (the lock held) up to ``timeout_s`` [s] for datagrams. In real time the I/O thread receives
+        them and notifies; in lockstep there is no I/O thread and the caller receives them itself."""
+        if not self.cfg.lockstep:
+            self._cv.wait(timeout_s)
+            return
+        assert self.ep is not None
+        if self.ep.wait_readable(timeout_s):
+            self._receive()
+
+    def _receive(self) -> None:
+        assert self.ep is not None
+        got = self.ep.poll()
+        for pkt, _ in got:
+            self._on_packet(pkt)
+        if got:
+            self._cv.notify_all()
 
     def _shutdown_io(self) -> None:
         self._stop_io.set()
@@ -613,11 +690,7 @@ class HandDriver:
                 return  # socket closed under us during shutdown
             if readable:
                 with self._cv:
-                    got = ep.poll()
-                    for pkt, _ in got:
-                        self._on_packet(pkt)
-                    if got:
-                        self._cv.notify_all()
+                    self._receive()
             now = self.clock()
             if now >= next_tick:
                 next_tick += period
@@ -625,12 +698,7 @@ class HandDriver:
                     next_tick = now + period
                 with self._lock:
                     try:
-                        sup = self.sup
-                        if sup is not None and self._phase == "active":
-                            self._note(sup.update_sensor_ages(*self._ages()))
-                            out = sup.tick()
-                            if out is not None:
-                                self._send_output(out, None)
+                        self._periodic()
                         if now - t_hb >= self.cfg.heartbeat_period_s:
                             t_hb = now
                             self._send(P.Heartbeat(P.Role.CONTROLLER))
@@ -639,6 +707,16 @@ class HandDriver:
                         # backstop if this keeps failing.
                         self.io_errors += 1
                         log.exception("driver I/O tick failed (%d so far)", self.io_errors)
+
+    def _periodic(self) -> None:
+        """Once per command period, the lock held: the readings' ages into the stale policy, and the
+        watchdog's substitute command when one is due."""
+        sup = self.sup
+        if sup is not None and self._phase == "active":
+            self._note(sup.update_sensor_ages(*self._ages()))
+            out = sup.tick()
+            if out is not None:
+                self._send_output(out, None)
 
     def _ages(self) -> tuple[float, list[float], float]:
         now = self._hand_now()
@@ -658,7 +736,13 @@ class HandDriver:
         if isinstance(b, P.Ack):
             # The hand state is taken from joint states and heartbeats only (ordered streams); an ACK can
             # overtake a joint state sent before it and would make the state flip back and forth.
-            self._acks[(int(b.acked_type), b.acked_seq)] = b
+            key = (int(b.acked_type), b.acked_seq)
+            self._acks[key] = b
+            reset = b.acked_type is P.MsgType.CONTROL and b.action == P.ControlAction.RESET
+            if reset and key == self._awaited and b.result is P.AckResult.OK:
+                # The new session's readings follow this ACK: adopt it here, before they are looked at.
+                self._hand_session = b.session
+                self._clear_readings()
             return
         if h.session != self._hand_session:
             self.ep.reject("wrong_session")  # readings from before a reset, or from a stale hand process
@@ -682,6 +766,7 @@ class HandDriver:
         elif isinstance(b, P.ObjectPose):
             self._object = ObjectPoseReading(h.t_capture, h.seq, b.valid, b.T_wo)
         elif isinstance(b, P.Heartbeat):
+            self._t_hand = h.t_capture
             self._hand_status(b.state, b.reason)
 
     def _hand_status(self, state: HandState, reason: TerminationReason) -> None:

@@ -1,9 +1,21 @@
-"""Hand emulator: any ``qproll.control.plant.Plant`` served behind the wire protocol, in real time, with faults.
+"""Hand emulator: any ``qproll.control.plant.Plant`` served behind the wire protocol, with faults.
 
-Run as a separate process (``python -m hardware.emulator TASK.yaml`` or ``--fake-plant``). On its own
-wall-clock schedule it steps the plant by one period per tick (the plant's own position servos do the
-tracking), sends a JOINT_STATE every tick and forwards each *new* tactile frame and object pose (new
-sequence number on the plant side, so the plant's own sensor rates and latencies are kept).
+Run as a separate process (``python -m hardware.emulator TASK.yaml`` or ``--fake-plant``). Each hand tick
+steps the plant by one period (the plant's own position servos do the tracking), sends a JOINT_STATE and
+forwards each *new* tactile frame and object pose (new sequence number on the plant side, so the plant's
+own sensor rates and latencies are kept). The ticks run in one of two ways:
+
+* **real time** (the default, what a real hand does): on the emulator's wall-clock schedule. Readings are
+  stamped on the hand's clock, the plant's clock plus however far the plant has fallen behind the wall
+  clock since the last reset, so a busy machine ages readings honestly.
+* **lockstep** (``EmulatorConfig.lockstep``, for tests and reproducible runs): the hand's clock is the
+  plant's and it advances only when the controller asks, with its heartbeat: a controller HEARTBEAT
+  stamped ``t`` makes the hand tick until the plant's clock reaches ``t``, then answer with its own
+  heartbeat stamped with that clock. Every hand-side time (command watchdog, fault windows, link delays)
+  is then on the plant's clock, so a slow machine makes a run slower but never different. In lockstep
+  the heartbeats carry the clock and the emulated link damages only the traffic of the ticks (joint
+  commands to the hand, the ticks' readings to the controller); requests are answered at once and
+  followed by the hand's readings and clock, so the controller sees the state it asked for.
 
 Hand-side behaviour, like a real hand's firmware:
 
@@ -15,12 +27,13 @@ Hand-side behaviour, like a real hand's firmware:
 
 Fault injection (:class:`FaultConfig`): loss, delay + jitter, duplication, reordering and corruption of
 datagrams in either direction; per-finger tactile dropout; a frozen hand (keeps re-sending its last
-datagrams verbatim and ignores commands); a dead hand (silent, ignores everything).
+datagrams verbatim and ignores commands); a dead hand (silent, ignores everything). In lockstep a dead or
+frozen hand's time still passes: its clock heartbeat is the emulation's, not the hand's data.
 
 Stdout protocol (for tests and the CLI): the first line is ``READY <host> <port>``; then one JSON object
 per event (``hold``, ``stop``, ``estop``, ``activate``, ...); on exit a JSON ``summary`` line with counters.
-The emulator stops by itself after ``max_duration_s``, after ``idle_exit_s`` without any datagram, or on
-SIGTERM/SIGINT.
+The emulator stops by itself after ``max_duration_s``, after ``idle_exit_s`` without any datagram (both on
+the wall clock), or on SIGTERM/SIGINT.
 """
 
 from __future__ import annotations
@@ -49,9 +62,12 @@ from qproll.control.plant import Command, CommandMode, Plant
 Prob = Annotated[float, Field(ge=0.0, le=1.0)]
 NonNeg = Annotated[float, Field(ge=0.0)]
 
+_POLL_S = 0.05  # lockstep: how often [s] the stop conditions are checked while no datagram arrives
+
 
 class FaultConfig(BaseModel):
-    """Fault-injection switches. Probabilities are per datagram; times are emulator seconds from start."""
+    """Fault-injection switches. Probabilities are per datagram; times are on the hand's clock from the
+    emulator's start (the wall clock in real time, the plant's in lockstep)."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -79,12 +95,13 @@ class EmulatorConfig(BaseModel):
     port: int = Field(47_100, ge=0, le=65_535)  # 0: any free port (printed on the READY line)
     key_file: Path | None = None
     rate_hz: Annotated[float, Field(gt=0.0)] = 1000.0  # hand tick: plant step + JOINT_STATE
+    lockstep: bool = False  # the controller's heartbeats advance the hand's clock (module docstring)
     # ACTIVE without a command ⇒ HOLD. The hand's watchdog is the backstop for a dead controller process:
     # the driver's own watchdog reaches HOLD in ~15 ms at 500 Hz, so this is longer than that plus the
     # stalls of a busy controller process (its I/O thread waits for the GIL during long C calls).
     command_timeout_s: Annotated[float, Field(gt=0.0)] = 0.1
     stop_after_s: NonNeg = 0.2  # HOLD for this long without a command ⇒ STOPPED
-    heartbeat_period_s: Annotated[float, Field(gt=0.0)] = 0.05
+    heartbeat_period_s: Annotated[float, Field(gt=0.0)] = 0.05  # real time; in lockstep once per advance
     max_duration_s: Annotated[float, Field(gt=0.0)] = 3600.0
     idle_exit_s: Annotated[float, Field(gt=0.0)] | None = None
     faults: FaultConfig = Field(default_factory=FaultConfig)
@@ -164,7 +181,12 @@ class _Link:
 
 
 class Emulator:
-    """The emulated hand. ``run()`` serves until a stop condition; see the module docstring."""
+    """The emulated hand. ``run()`` serves until a stop condition; see the module docstring.
+
+    Args:
+        clock: the wall clock [s] (monotonic; injected for tests). In real time it is also the hand's
+            clock; in lockstep it only bounds the process's life (``max_duration_s``, ``idle_exit_s``).
+    """
 
     def __init__(
         self,
@@ -173,10 +195,12 @@ class Emulator:
         out: Callable[[str], None] | None = None,
         joint_limits: tuple[np.ndarray, np.ndarray] | None = None,
         q_initial: np.ndarray | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.plant = plant
         self.cfg = config
         self.period_s = 1.0 / config.rate_hz
+        self._clock = clock
         self._out = out or _print_line
         key = P.read_key_file(str(config.key_file)) if config.key_file else None
         self.ep = UdpEndpoint(config.host, config.port, key=key, accept_any_source=True)
@@ -206,43 +230,67 @@ class Emulator:
             "overruns": 0,
             "ticks": 0,
         }
-        self._last_sent: list[bytes] = []
         self._stop = False
+
+    # -- clocks ----------------------------------------------------------------------------------------
+
+    def _now(self) -> float:
+        """The hand's clock for its own timers [s]: the wall clock in real time; in lockstep the ticks
+        run so far × the tick period (it moves only when the controller asks)."""
+        return self.stats["ticks"] * self.period_s if self.cfg.lockstep else self._clock()
+
+    def _lag(self, now: float) -> float:
+        """What to add to a plant capture time to put it on the hand's clock [s]: in real time how far
+        the plant has fallen behind the wall clock since the last reset; in lockstep nothing."""
+        return 0.0 if self.cfg.lockstep else (now - self._t_epoch) - self.plant.time
+
+    def _frozen(self, now: float) -> bool:
+        f = self.cfg.faults
+        return f.frozen_after_s is not None and now - self._t_start >= f.frozen_after_s
+
+    def _dead(self, now: float) -> bool:
+        f = self.cfg.faults
+        return f.dead_after_s is not None and now - self._t_start >= f.dead_after_s
 
     # -- helpers ---------------------------------------------------------------------------------------
 
     def _event(self, name: str, **kw: Any) -> None:
-        e = {"event": name, "t_wall": time.monotonic(), "t_plant": self.plant.time, **kw}
+        e = {"event": name, "t_wall": self._clock(), "t_hand": self._now(), "t_plant": self.plant.time, **kw}
         self.events.append(e)
         self._out(json.dumps(e))
 
-    def _elapsed(self) -> float:
-        return time.monotonic() - self._t_start
-
-    def _frozen(self) -> bool:
-        f = self.cfg.faults
-        return f.frozen_after_s is not None and self._elapsed() >= f.frozen_after_s
-
-    def _dead(self) -> bool:
-        f = self.cfg.faults
-        return f.dead_after_s is not None and self._elapsed() >= f.dead_after_s
-
-    def _send(self, body: P.Message, t_capture: float, to: Address | None = None) -> None:
+    def _send(
+        self, body: P.Message, t_capture: float, to: Address | None = None, *, tick: bool = False
+    ) -> bytes | None:
+        """Encode and send ``body``; returns the datagram (None without a destination). In real time
+        everything crosses the emulated link; in lockstep only a tick's readings (``tick``) do."""
         dest = to or self.controller
         if dest is None:
-            return
+            return None
         data, _ = self.ep.encode_next(body, t_capture)
-        self._last_sent.append(data)
-        self._emit(data, dest)
+        if tick or not self.cfg.lockstep:
+            self._emit(data, dest)
+        else:
+            self.ep.send_bytes(data, dest)
+        return data
 
     def _emit(self, data: bytes, dest: Address) -> None:
-        now = time.monotonic()
+        now = self._now()
         for release, d, a in self.tx.schedule(data, dest, now):
             if release <= now:
                 self.ep.send_bytes(d, a)
             else:
                 self._n += 1
                 heapq.heappush(self._queue, (release, self._n, "tx", d, a))
+
+    def _release(self, now: float) -> None:
+        """Deliver what the emulated link has held back until hand time ``now``."""
+        while self._queue and self._queue[0][0] <= now:
+            _, _, kind, d, a = heapq.heappop(self._queue)
+            if kind == "tx":
+                self.ep.send_bytes(d, a)
+            else:
+                self._handle(d, a)
 
     def _hold_here(self) -> None:
         q = self.plant.read().joints.q
@@ -256,23 +304,59 @@ class Emulator:
 
     # -- incoming ----------------------------------------------------------------------------------------
 
+    def _receive(self, data: bytes, addr: Address) -> None:
+        """A datagram off the socket. It crosses the emulated link to the hand, except in lockstep, where
+        only joint commands do and the controller's heartbeat is the clock."""
+        if self.cfg.lockstep:
+            body = self._peek(data)
+            if isinstance(body, P.Heartbeat):
+                self._clock_request(data, addr)
+                return
+            if not isinstance(body, P.JointCommand):
+                self._handle(data, addr)
+                return
+        now = self._now()
+        for release, d, a in self.rx.schedule(data, addr, now):
+            if release <= now:
+                self._handle(d, a)
+            else:
+                self._n += 1
+                heapq.heappush(self._queue, (release, self._n, "rx", d, a))
+
+    def _peek(self, data: bytes) -> P.Message | None:
+        """What a datagram carries, without counting it (the endpoint checks it again when it is handled)."""
+        try:
+            return P.decode(data, key=self.ep.key).body
+        except P.ProtocolError:
+            return None
+
+    def _from_controller(self, addr: Address, session: int) -> bool:
+        if addr == self.controller and session == self.controller_session:
+            return True
+        self.stats["not_controller"] += 1
+        self.ep.reject("not_controller")
+        return False
+
+    def _clock_request(self, data: bytes, addr: Address) -> None:
+        pkt = self.ep.accept(data, addr)
+        if pkt is None or not self._from_controller(addr, pkt.header.session):
+            return
+        self._t_last_rx = self._clock()
+        self._advance_to(pkt.header.t_capture)
+
     def _handle(self, data: bytes, addr: Address) -> None:
-        if self._dead():
+        if self._dead(self._now()):
             return
         pkt = self.ep.accept(data, addr)
         if pkt is None:
             return
         h, b = pkt.header, pkt.body
-        self._t_last_rx = time.monotonic()
+        self._t_last_rx = self._clock()
         if isinstance(b, P.Control) and b.action is P.ControlAction.HELLO:
             self._adopt(addr, h.session)
             self._send(self._hand_info(), self.plant.time)
             return
-        if addr != self.controller or h.session != self.controller_session:
-            self.stats["not_controller"] += 1
-            self.ep.reject("not_controller")
-            return
-        if self._frozen():
+        if not self._from_controller(addr, h.session) or self._frozen(self._now()):
             return
         if isinstance(b, P.JointCommand):
             self._command(b, h.seq)
@@ -307,6 +391,10 @@ class Emulator:
     def _ack(self, mtype: P.MsgType, action: int, seq: int, ok: bool) -> None:
         res = P.AckResult.OK if ok else P.AckResult.REFUSED
         self._send(P.Ack(mtype, action, res, self.state, seq, self.ep.session), self.plant.time)
+        if self.cfg.lockstep:
+            # The state the request caused, and the clock: nothing else would send them until the next tick.
+            self._send_readings(self._now(), tick=False)
+            self._send_clock()
 
     def _command(self, c: P.JointCommand, seq: int) -> None:
         if self.state not in (HandState.ACTIVE, HandState.HOLD):
@@ -315,7 +403,7 @@ class Emulator:
         if c.q_des.size != len(self.plant.joint_names):
             self.stats["commands_ignored"] += 1
             return
-        self._t_last_cmd = time.monotonic()
+        self._t_last_cmd = self._now()
         self._last_cmd_seq = seq
         if c.mode is WireMode.STOP:
             self._hold_here()
@@ -338,7 +426,7 @@ class Emulator:
                 ok = False
             else:
                 self._hold_here()
-                self._t_last_cmd = time.monotonic()
+                self._t_last_cmd = self._now()
                 self._set_state(HandState.ACTIVE, TerminationReason.NONE)
         elif c.action is A.DEACTIVATE:
             if self.state is not HandState.ESTOP:
@@ -349,7 +437,7 @@ class Emulator:
                 ok = False  # the hand must not move while the e-stop is latched
             else:
                 self.plant.reset(c.arg)
-                self._t_epoch = time.monotonic() - self.plant.time
+                self._t_epoch = self._now() - self.plant.time
                 self._q_at_start = self.plant.read().joints.q.copy()
                 self._hold_here()
                 # A new session: the plant's clock restarted, old readings must not mix with new ones.
@@ -370,8 +458,8 @@ class Emulator:
 
     # -- the hand tick ----------------------------------------------------------------------------------
 
-    def _tick(self) -> None:
-        now = time.monotonic()
+    def _tick(self, now: float) -> None:
+        """One hand tick at hand time ``now`` [s]: the command watchdog, one plant step, the readings."""
         self.stats["ticks"] += 1
         if self.state is HandState.ACTIVE and now - self._t_last_cmd > self.cfg.command_timeout_s:
             self._hold_here()
@@ -386,12 +474,12 @@ class Emulator:
                 since_last_command_s=now - self._t_last_cmd,
             )
         self.plant.step(self.period_s)
-        if self._dead():
+        if self._dead(now):
             if not self._was_dead:
                 self._was_dead = True
                 self._event("dead")
             return
-        if self._frozen():
+        if self._frozen(now):
             if not self._was_frozen:
                 self._was_frozen = True
                 self._frozen_packets = list(self._last_tick_packets)
@@ -400,15 +488,27 @@ class Emulator:
                 if self.controller:
                     self._emit(d, self.controller)
             return
-        self._last_sent = []
+        sent = self._send_readings(now, tick=True)
+        if not self.cfg.lockstep and now - self._t_hb >= self.cfg.heartbeat_period_s:
+            self._t_hb = now
+            sent.append(self._send(P.Heartbeat(P.Role.HAND, self.state, self.reason), now - self._t_epoch))
+        self._last_tick_packets = [d for d in sent if d is not None]
+
+    def _send_readings(self, now: float, tick: bool) -> list[bytes | None]:
+        """The joint state and every tactile frame and object pose that is new since the last one sent,
+        on the hand's clock; returns the datagrams."""
         obs = self.plant.read()
         j = obs.joints
-        # Capture times go out on the hand's clock: the plant's clock, plus however far the plant has
-        # fallen behind the wall clock since the last reset (so a busy machine ages readings honestly).
-        lag = (now - self._t_epoch) - self.plant.time
-        self._send(P.JointState(j.q, j.dq, self.state, self.reason, self._last_cmd_seq), j.t_capture + lag)
+        lag = self._lag(now)
+        sent = [
+            self._send(
+                P.JointState(j.q, j.dq, self.state, self.reason, self._last_cmd_seq),
+                j.t_capture + lag,
+                tick=tick,
+            )
+        ]
         f = self.cfg.faults
-        el = self._elapsed()
+        el = now - self._t_start
         dropout = f.dropout_after_s <= el < f.dropout_after_s + f.dropout_duration_s
         for r in obs.tactile:
             if r.seq == self._sent_seq[1][r.finger]:
@@ -416,25 +516,35 @@ class Emulator:
             self._sent_seq[1][r.finger] = r.seq
             if dropout and r.finger in f.dropout_fingers:
                 continue
-            self._send(
-                P.TactileFrame(r.finger, r.in_contact, r.valid, r.T_af, r.nu_f, r.F_con_a), r.t_capture + lag
-            )
+            frame = P.TactileFrame(r.finger, r.in_contact, r.valid, r.T_af, r.nu_f, r.F_con_a)
+            sent.append(self._send(frame, r.t_capture + lag, tick=tick))
         o = obs.object
         if o.seq != self._sent_seq[0]:
             self._sent_seq = (o.seq, self._sent_seq[1])
-            self._send(P.ObjectPose(o.valid, o.T_wo), o.t_capture + lag)
-        if now - self._t_hb >= self.cfg.heartbeat_period_s:
-            self._t_hb = now
-            self._send(P.Heartbeat(P.Role.HAND, self.state, self.reason), self.plant.time + lag)
-        self._last_tick_packets = self._last_sent
+            sent.append(self._send(P.ObjectPose(o.valid, o.T_wo), o.t_capture + lag, tick=tick))
+        return sent
+
+    def _advance_to(self, t_plant: float) -> None:
+        """Lockstep: hand ticks until the plant's clock reaches ``t_plant`` [s], then the clock heartbeat."""
+        for _ in range(round((t_plant - self.plant.time) * self.cfg.rate_hz)):
+            now = (self.stats["ticks"] + 1) * self.period_s
+            self._release(now)
+            self._tick(now)
+        self._release(self._now())
+        self._send_clock()
+
+    def _send_clock(self) -> None:
+        """Lockstep: the hand's heartbeat, stamped with the plant's clock (it tells the controller how far
+        the hand has got; the emulated link never holds it back)."""
+        self._send(P.Heartbeat(P.Role.HAND, self.state, self.reason), self.plant.time)
 
     # -- main loop --------------------------------------------------------------------------------------
 
     def begin(self) -> None:
         """Start the hand's clock and state (``run()`` calls it; tests may drive ``_tick()`` directly)."""
-        self._t_start = time.monotonic()
+        self._t_wall0 = self._t_last_rx = self._clock()
+        self._t_start = self._now()
         self._t_epoch = self._t_start - self.plant.time
-        self._t_last_rx = self._t_start
         self._t_last_cmd = self._t_start
         self._t_hold = self._t_start
         self._t_hb = -math.inf
@@ -453,48 +563,55 @@ class Emulator:
         self.begin()
         host, port = self.ep.address
         self._out(f"READY {host} {port}")
-        next_tick = self._t_start + self.period_s
         try:
-            while not self._stop:
-                now = time.monotonic()
-                if now - self._t_start > self.cfg.max_duration_s:
-                    self._event("exit", why="max_duration_s")
-                    break
-                if self.cfg.idle_exit_s is not None and now - self._t_last_rx > self.cfg.idle_exit_s:
-                    self._event("exit", why="idle_exit_s")
-                    break
-                wake = next_tick if not self._queue else min(next_tick, self._queue[0][0])
-                if self.ep.wait_readable(wake - now):
-                    now = time.monotonic()
-                    for data, addr in self.ep.recv_datagrams():
-                        for release, d, a in self.rx.schedule(data, addr, now):
-                            if release <= now:
-                                self._handle(d, a)
-                            else:
-                                self._n += 1
-                                heapq.heappush(self._queue, (release, self._n, "rx", d, a))
-                now = time.monotonic()
-                while self._queue and self._queue[0][0] <= now:
-                    _, _, kind, d, a = heapq.heappop(self._queue)
-                    if kind == "tx":
-                        self.ep.send_bytes(d, a)
-                    else:
-                        self._handle(d, a)
-                if now >= next_tick:
-                    self._tick()
-                    next_tick += self.period_s
-                    behind = time.monotonic() - next_tick
-                    if behind > self.period_s:
-                        # Late by more than a tick: the next ticks run back to back to catch up (the
-                        # plant keeps real time); hopelessly late (machine stalled), resynchronise.
-                        self.stats["overruns"] += 1
-                        if behind > 50 * self.period_s:
-                            next_tick = time.monotonic() + self.period_s
+            if self.cfg.lockstep:
+                self._serve_lockstep()
+            else:
+                self._serve_realtime()
         finally:
             self.ep.close()
         summary = self.summary()
         self._out(json.dumps(summary))
         return summary
+
+    def _expired(self) -> bool:
+        """A stop condition on the wall clock (``max_duration_s``, ``idle_exit_s``), announced as an event."""
+        now = self._clock()
+        if now - self._t_wall0 > self.cfg.max_duration_s:
+            self._event("exit", why="max_duration_s")
+            return True
+        if self.cfg.idle_exit_s is not None and now - self._t_last_rx > self.cfg.idle_exit_s:
+            self._event("exit", why="idle_exit_s")
+            return True
+        return False
+
+    def _serve_realtime(self) -> None:
+        next_tick = self._t_start + self.period_s
+        while not self._stop and not self._expired():
+            now = self._clock()
+            wake = next_tick if not self._queue else min(next_tick, self._queue[0][0])
+            if self.ep.wait_readable(wake - now):
+                for data, addr in self.ep.recv_datagrams():
+                    self._receive(data, addr)
+            now = self._clock()
+            self._release(now)
+            if now >= next_tick:
+                self._tick(now)
+                next_tick += self.period_s
+                behind = self._clock() - next_tick
+                if behind > self.period_s:
+                    # Late by more than a tick: the next ticks run back to back to catch up (the plant keeps
+                    # real time); hopelessly late (machine stalled), resynchronise.
+                    self.stats["overruns"] += 1
+                    if behind > 50 * self.period_s:
+                        next_tick = self._clock() + self.period_s
+
+    def _serve_lockstep(self) -> None:
+        # Nothing happens between datagrams: the controller's heartbeats run the ticks (_clock_request).
+        while not self._stop and not self._expired():
+            if self.ep.wait_readable(_POLL_S):
+                for data, addr in self.ep.recv_datagrams():
+                    self._receive(data, addr)
 
     def stop(self) -> None:
         self._stop = True
@@ -504,6 +621,7 @@ class Emulator:
             "event": "summary",
             "state": self.state.name,
             "reason": self.reason.name,
+            "lockstep": self.cfg.lockstep,
             "transport": self.ep.counters.as_dict(),
             "faults_tx": self.tx.counts,
             "faults_rx": self.rx.counts,
@@ -514,8 +632,8 @@ class Emulator:
 def emulator_config_for_task(task: Any, **overrides: Any) -> EmulatorConfig:
     """The emulator settings that match a task's ``plant.hardware`` section: it listens where the driver
     will look (``hand_host``/``hand_port``, same key file), ticks once per physics step of the task's
-    MuJoCo plant (``plant.sim.timestep_s``) and, when the driver is given ``realtime_priority``, runs
-    SCHED_FIFO five levels above it."""
+    MuJoCo plant (``plant.sim.timestep_s``), runs in lockstep when the driver does and, when the driver is
+    given ``realtime_priority``, runs SCHED_FIFO five levels above it."""
     from hardware.config import HardwareConfig
 
     hw = HardwareConfig.model_validate(task.plant.hardware)
@@ -524,6 +642,7 @@ def emulator_config_for_task(task: Any, **overrides: Any) -> EmulatorConfig:
         "port": hw.hand_port,
         "key_file": hw.key_file,
         "rate_hz": 1.0 / task.plant.sim.timestep_s,
+        "lockstep": hw.lockstep,
         # A controller that runs real-time gets a hand above it, as firmware would be.
         "realtime_priority": None if hw.realtime_priority is None else min(99, hw.realtime_priority + 5),
     }
@@ -571,6 +690,12 @@ def main(argv: Any = None) -> int:
     ap.add_argument(
         "--rate-hz", type=float, default=None, help="hand tick (default: one physics step, else 1000)"
     )
+    ap.add_argument(
+        "--lockstep",
+        action="store_true",
+        default=None,
+        help="advance only when the controller's heartbeat asks (default: the task's plant.hardware.lockstep)",
+    )
     ap.add_argument("--command-timeout-s", type=float, default=0.1)
     ap.add_argument("--stop-after-s", type=float, default=0.2)
     ap.add_argument("--max-duration-s", type=float, default=3600.0)
@@ -583,7 +708,13 @@ def main(argv: Any = None) -> int:
         ap.error("give exactly one of TASK.yaml or --fake-plant")
     given = {
         k: v
-        for k, v in {"host": a.host, "port": a.port, "key_file": a.key_file, "rate_hz": a.rate_hz}.items()
+        for k, v in {
+            "host": a.host,
+            "port": a.port,
+            "key_file": a.key_file,
+            "rate_hz": a.rate_hz,
+            "lockstep": a.lockstep,
+        }.items()
         if v is not None
     }
     common = {
