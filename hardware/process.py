@@ -1,8 +1,8 @@
 """Start the emulator as a separate process on loopback and stop it for sure (tests, benchmark, CLI).
 
 The child's stdout is read by a thread into a queue of lines: the ``READY host port`` line, the JSON
-events and the final summary. Every wait has a timeout; leaving the ``with`` block sends SIGTERM, waits,
-and kills if the emulator does not exit.
+events and the final summary. Waits are on the lines and events themselves (no polling), each with a
+timeout; leaving the ``with`` block sends SIGTERM, waits, and kills if the emulator does not exit.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ class EmulatorProcess:
         self.ready_timeout_s = ready_timeout_s
         self.lines: queue.Queue[str] = queue.Queue()
         self.events: list[dict[str, Any]] = []
+        self._new_event = threading.Condition()
         self.summary: dict[str, Any] | None = None
         self.proc: subprocess.Popen | None = None
         self.host = "127.0.0.1"
@@ -89,10 +90,12 @@ class EmulatorProcess:
                     e = json.loads(line)
                 except json.JSONDecodeError:
                     continue
-                if e.get("event") == "summary":
-                    self.summary = e
-                else:
-                    self.events.append(e)
+                with self._new_event:
+                    if e.get("event") == "summary":
+                        self.summary = e
+                    else:
+                        self.events.append(e)
+                    self._new_event.notify_all()
             self.lines.put(line)
         self.lines.put("")
 
@@ -104,13 +107,12 @@ class EmulatorProcess:
 
     def wait_event(self, name: str, timeout_s: float, after: int = 0) -> dict[str, Any] | None:
         """The first event called ``name`` at index ≥ ``after``, waiting up to ``timeout_s`` [s]."""
-        t_end = time.monotonic() + timeout_s
-        while time.monotonic() < t_end:
-            for e in self.events[after:]:
-                if e.get("event") == name:
-                    return e
-            time.sleep(0.005)
-        return None
+
+        def first() -> dict[str, Any] | None:
+            return next((e for e in self.events[after:] if e.get("event") == name), None)
+
+        with self._new_event:
+            return self._new_event.wait_for(first, timeout_s)
 
     def stop(self, timeout_s: float = 5.0) -> dict[str, Any] | None:
         """SIGTERM, wait for the summary, kill if needed. Returns the summary (None if killed)."""
