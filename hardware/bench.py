@@ -1,14 +1,16 @@
-"""Loop timing of a controller against the emulator, and the reference loop used by the closed-loop tests.
+"""The stand-in controller, run through the loop every run uses, and the link-timing benchmark built on it.
 
-:func:`run_benchmark` starts the emulator (fake plant) as a separate process on loopback and, for each
-rate, runs the read → compute → write → step loop through :class:`hardware.driver.HandDriver` for a fixed
-number of ticks. It reports, per rate: the achieved rate, the jitter of the tick wake-up (actual minus
-scheduled) and of the period between consecutive commands (|Δt − T|) at p50/p99, deadline misses per 10 000 ticks (a tick whose ``step()`` was entered after its
-deadline), and the round-trip latency command → the first joint state that echoes that command's
-sequence number (p50/p99).
+:func:`run_stand_in` runs a controller (default :class:`SineController`) on any ``Plant`` through
+:func:`qproll.apps.loop.run_loop`: the fake plant stepped in simulated time, or the driver against the
+emulator, in real time or in lockstep.
 
-:func:`run_loop` is the loop itself, usable with any ``Plant`` (the fake plant stepped in simulated time,
-or the driver stepped in real time), with :class:`SineController` as a stand-in for the real controller.
+:func:`run_benchmark` starts the emulator (fake plant, real time) as a separate process on loopback and, for
+each rate, runs the stand-in through :class:`hardware.driver.HandDriver` for a fixed number of ticks. It
+measures the link and the driver's pacing, from the driver's own counters, per rate: the achieved rate, the
+jitter of the tick wake-up (actual minus scheduled) and of the period between consecutive commands
+(|Δt − T|) at p50/p99, deadline misses per 10 000 ticks (a tick whose ``step()`` was entered after its
+deadline), and the round-trip latency command → the first joint state that echoes that command's sequence
+number (p50/p99).
 """
 
 from __future__ import annotations
@@ -16,112 +18,77 @@ from __future__ import annotations
 import math
 import os
 import platform
-import time
-from dataclasses import dataclass
 
 import numpy as np
 
-from qproll.control.plant import Command, Observation, Plant
+from qproll.apps.loop import LoopResult
+from qproll.control.plant import Command, Controller, Observation, Plant
+from qproll.task.schema import TaskConfig
 
 
-@dataclass
 class SineController:
-    """Stand-in controller: distal joints follow ``amplitude_rad · sin(2π f t)`` around the start posture.
+    """Stand-in controller: the distal joints follow ``amplitude_rad · sin(2π f t)`` around the posture of the
+    first observation, ``t`` on the plant's clock since then; position and rate targets [rad, rad/s]."""
 
-    It reads the observation (joints, tactile, object) each tick like a real controller would, and
-    returns position and rate targets [rad, rad/s].
-    """
+    def __init__(self, amplitude_rad: float = 0.3, frequency_hz: float = 1.0, joints_per_finger: int = 3):
+        self.amplitude_rad = amplitude_rad
+        self.frequency_hz = frequency_hz
+        self.joints_per_finger = joints_per_finger
 
-    amplitude_rad: float = 0.3
-    frequency_hz: float = 1.0
-    joints_per_finger: int = 3
-    q0: np.ndarray | None = None
+    def reset(self, obs: Observation) -> None:
+        self._q0 = obs.joints.q.copy()
+        self._t0 = obs.t
+        k = self.joints_per_finger
+        self._distal = (np.arange(self._q0.size) % k) == k - 1
 
-    def desired(self, t: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-        assert self.q0 is not None
+    def step(self, obs: Observation) -> Command:
         w = 2.0 * math.pi * self.frequency_hz
-        mask = (np.arange(n) % self.joints_per_finger) == self.joints_per_finger - 1
-        q = self.q0 + mask * self.amplitude_rad * math.sin(w * t)
-        dq = mask * self.amplitude_rad * w * math.cos(w * t)
-        return q, dq
-
-    def step(self, t: float, obs: Observation) -> Command:
-        if self.q0 is None:
-            self.q0 = obs.joints.q.copy()
-        q, dq = self.desired(t, obs.joints.q.size)
+        t = obs.t - self._t0
+        q = self._q0 + self._distal * self.amplitude_rad * math.sin(w * t)
+        dq = self._distal * self.amplitude_rad * w * math.cos(w * t)
         return Command(obs.t, q, dq)
 
 
-def object_yaw(obs: Observation) -> float:
-    """Rotation of the object about world z [rad] from its pose reading."""
-    T = obs.object.T_wo
-    return math.atan2(T[1, 0], T[0, 0])
+def run_stand_in(
+    plant: Plant, task: TaskConfig, n_ticks: int, controller: Controller | None = None, seed: int = 0
+) -> tuple[LoopResult, dict[str, np.ndarray]]:
+    """Reset ``plant`` and ``controller`` (default :class:`SineController`), run ``n_ticks`` ticks of
+    ``task``'s loop with :func:`qproll.apps.loop.run_loop`; return its result and the run log's arrays.
 
-
-def run_loop(
-    plant: Plant, rate_hz: float, duration_s: float, controller: SineController | None = None, seed: int = 0
-) -> dict:
-    """Run read → controller → write → step for ``duration_s`` [s] at ``rate_hz``; return a summary.
-
-    The controller's time is the tick count × period (not the plant clock), so a real-time and a
-    simulated run ask for the same motion. Summary: tracking RMS and max of measured vs desired joint
-    positions [rad] (after the first 0.2 s), final object yaw [rad], whether any hold/stop was reported,
-    the per-tick loop times and stale-reading counts.
+    The reference is the object's start pose at rest: a stand-in follows joint targets, not an object
+    motion, so the logged tracking errors measure how far the object moved.
     """
-    ctrl = controller or SineController()
-    dt = 1.0 / rate_hz
-    n_ticks = round(duration_s * rate_hz)
+    from qproll.apps.loop import run_loop
+    from qproll.apps.runlog import RunLog
+
+    ctrl = controller if controller is not None else SineController()
     obs = plant.reset(seed)
-    err, holds, stale = [], 0, 0
-    t_wall = np.empty(n_ticks)
-    for k in range(n_ticks):
-        t_wall[k] = time.perf_counter()
-        obs = plant.read()
-        if obs.hold_reason is not None:
-            holds += 1
-        stale += int(obs.joints.stale) + sum(r.stale for r in obs.tactile) + int(obs.object.stale)
-        t = k * dt
-        if t >= 0.2:
-            q_des_prev, _ = ctrl.desired(t - dt, obs.joints.q.size)
-            err.append(obs.joints.q - q_des_prev)
-        plant.write(ctrl.step(t, obs))
-        plant.step(dt)
-    e = np.asarray(err)
-    obs = plant.read()
-    return {
-        "ticks": n_ticks,
-        "tracking_rms_rad": float(np.sqrt(np.mean(e**2))) if e.size else float("nan"),
-        "tracking_max_rad": float(np.abs(e).max()) if e.size else float("nan"),
-        "final_object_yaw_rad": object_yaw(obs),
-        "final_q_rad": obs.joints.q.tolist(),
-        "hold_ticks": holds,
-        "stale_readings": stale,
-        "wall_s": float(t_wall[-1] - t_wall[0]) if n_ticks > 1 else 0.0,
-    }
+    ctrl.reset(obs)
+    T_wo0, V_wo0 = obs.object.T_wo.copy(), np.zeros(6)
+    log = RunLog.for_task(task, n_ticks, list(plant.joint_names))
+    result = run_loop(plant, ctrl, lambda t: (T_wo0, V_wo0), log, task, n_ticks)
+    return result, log.finish()
 
 
 def _loop_timing(port: int, rate_hz: float, n_ticks: int, realtime_priority: int | None) -> dict:
     from hardware.driver import HandDriver
+    from hardware.fakeplant import fake_task
 
     drv = HandDriver({"hand_port": port, "rate_hz": rate_hz, "realtime_priority": realtime_priority})
     try:
-        obs = drv.reset(0)
-        ctrl = SineController(amplitude_rad=0.2)
-        dt = 1.0 / rate_hz
-        for k in range(n_ticks):
-            obs = drv.read()
-            drv.write(ctrl.step(k * dt, obs))
-            drv.step(dt)
+        # The link is measured, not the run: the loop rides out the supervisor's holds to the last tick.
+        task = fake_task(rate_hz, hold_timeout_s=n_ticks / rate_hz)
+        result, _ = run_stand_in(drv, task, n_ticks, SineController(amplitude_rad=0.2))
         st = drv.stats()
-        lat = np.asarray(drv.step_lateness_s)[-n_ticks:]
-        wall = drv.command_log[-1].t_local - drv.command_log[-n_ticks].t_local
+        lat = np.asarray(drv.step_lateness_s)
         rtt = np.asarray(drv.rtt_s)
-        t_cmd = np.array([r.t_local for r in drv.command_log[-n_ticks:] if r.desired_q is not None])
-        dev = np.abs(np.diff(t_cmd) - dt)
+        t_cmd = np.array([r.t_local for r in drv.command_log if r.desired_q is not None])
+        dev = np.abs(np.diff(t_cmd) - 1.0 / rate_hz)
         return {
             "rate_hz": rate_hz,
-            "ticks": n_ticks,
-            "achieved_rate_hz": (n_ticks - 1) / wall,
+            "ticks": result.ticks,
+            "end_reason": result.end_reason.value,
+            "achieved_rate_hz": (t_cmd.size - 1) / (t_cmd[-1] - t_cmd[0]),
             "jitter_p50_us": float(np.percentile(lat, 50) * 1e6),
             "jitter_p99_us": float(np.percentile(lat, 99) * 1e6),
             "jitter_max_us": float(lat.max() * 1e6),
@@ -175,50 +142,12 @@ def run_benchmark(
     }
 
 
-_ROUTINE = frozenset({"clamp_position", "limit_velocity", "limit_acceleration", "repeat", "recovered"})
-
-
-def closed_loop_through_emulator(
-    port: int, rate_hz: float, duration_s: float, realtime_priority: int | None = None, **hw: object
-) -> dict:
-    """:func:`run_loop` with :class:`SineController` through a driver to the emulator at ``port``.
-
-    Returns the loop summary plus ``states_during_run`` (supervisor states up to the controller's last
-    command), ``termination_reason`` and the driver's ``stats()``. Run it in its own process (``python -m
-    hardware.bench loop ...``) when ``realtime_priority`` is set: SCHED_FIFO then stays in that process.
-    """
-    from hardware.driver import HandDriver
-
-    drv = HandDriver({"hand_port": port, "rate_hz": rate_hz, "realtime_priority": realtime_priority, **hw})
-    try:
-        out = run_loop(drv, rate_hz, duration_s, SineController())
-        rows = drv.command_log
-        last = max(i for i, r in enumerate(rows) if r.desired_q is not None)
-        out["states_during_run"] = sorted({r.state.value for r in rows[: last + 1]})
-        out["termination_reason"] = drv.termination_reason.name
-        out["stale_readings"] = int(out["stale_readings"])
-        out["stats"] = drv.stats()
-        out["interventions"] = [str(i) for i in drv.interventions if i.kind not in _ROUTINE][-50:]
-        return out
-    finally:
-        drv.close()
-
-
 def main(argv: list[str] | None = None) -> int:
-    """``python -m hardware.bench [timing] [N_TICKS] [RT_PRIORITY]`` prints :func:`run_benchmark` as JSON;
-    ``python -m hardware.bench loop PORT RATE_HZ DURATION_S [RT_PRIORITY]`` prints
-    :func:`closed_loop_through_emulator` as JSON."""
+    """``python -m hardware.bench [N_TICKS] [RT_PRIORITY]`` prints :func:`run_benchmark` as JSON."""
     import json
     import sys
 
     a = list(sys.argv[1:] if argv is None else argv)
-    if a and a[0] == "loop":
-        rt = int(a[4]) if len(a) > 4 else None
-        r = closed_loop_through_emulator(int(a[1]), float(a[2]), float(a[3]), rt)
-        print(json.dumps(r, default=float))
-        return 0
-    if a and a[0] == "timing":
-        a = a[1:]
     n = int(a[0]) if a else 10_000
     rt = int(a[1]) if len(a) > 1 else None
     print(json.dumps(run_benchmark(n_ticks=n, realtime_priority=rt), indent=2))

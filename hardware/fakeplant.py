@@ -10,9 +10,14 @@ move, and to come at realistic sensor rates.
   ``contact_q_rad``; the normal force grows linearly past it; the fingertip deflects along the anchor z axis.
 * Object (every ``1/vision_rate_hz``): a cylinder spinning about world z by an angle proportional to the
   mean of the distal joints of the fingers in contact (a crude "rolling" ratio).
+
+:func:`fake_task` is the task the loop (``qproll.apps.loop.run_loop``) and its run log are given with it.
 """
 
 from __future__ import annotations
+
+import math
+from typing import Any
 
 import numpy as np
 
@@ -24,6 +29,7 @@ from qproll.control.plant import (
     Observation,
     TactileReading,
 )
+from qproll.task.schema import TaskConfig
 
 
 def _rot_z(a: float) -> np.ndarray:
@@ -156,3 +162,28 @@ class FakePlant:
         F = np.zeros(6)
         F[3:] = fn * nu
         return TactileReading(i, self._t, self._tseq, contact, True, T_af, nu, F)
+
+
+def fake_task(rate_hz: float = 500.0, **loop: Any) -> TaskConfig:
+    """The fake hand as a ``qproll.task.schema.TaskConfig``, for the loop and its run log only: three
+    fingers (the hand has no model file, so nothing builds its kinematics), the cylinder turning about
+    world z on a hinge, the loop at ``rate_hz`` [Hz] with the other ``loop`` settings given."""
+    names = [f"finger{i}" for i in range(FakePlant.N_FINGERS)]
+    return TaskConfig.model_validate(
+        {
+            "name": "fake_hand",
+            "hand": {"model_file": "none", "fingers": [{"name": f, "anchor_body": f} for f in names]},
+            "object": {
+                "shape": {"type": "cylinder", "radius_m": 0.03, "half_length_m": 0.04},
+                "mass_kg": 0.08,
+                "environment": {"type": "hinge", "axis": [0.0, 0.0, 1.0], "point_m": [0.0, 0.0, 0.0]},
+            },
+            "initial_grasp": {
+                "contacts": [
+                    {"finger": f, "azimuth_rad": 2.0 * math.pi * i / len(names)} for i, f in enumerate(names)
+                ]
+            },
+            "motion": {"waypoints": [{"t_s": 0.0, "angle_rad": 0.0}, {"t_s": 1.0, "angle_rad": 0.0}]},
+            "loop": {"rate_hz": rate_hz, **loop},
+        }
+    )

@@ -1,7 +1,8 @@
 """Helpers for tests of the hardware package (and for anyone testing a controller against the emulator).
 
-Sample messages of every type, a sample command datagram, and key-file writing with the required mode.
-They live in the package (not in a conftest) because pytest runs with ``--import-mode=importlib``.
+Sample messages of every type, a sample command datagram, key-file writing with the required mode, and a
+controller that holds a posture and keeps what it observed. They live in the package (not in a conftest)
+because pytest runs with ``--import-mode=importlib``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 
 from hardware import protocol as P
 from hardware.states import HandState, TerminationReason, WireMode
+from qproll.control.plant import Command, Observation
 
 N = 9
 
@@ -51,3 +53,20 @@ def write_key(path: Path, key: bytes) -> Path:
 def new_key_file(path: Path) -> Path:
     """A fresh random 64-byte (hex) key at ``path``, mode 600."""
     return write_key(path, os.urandom(32).hex().encode())
+
+
+class HoldController:
+    """Holds the posture of the first observation plus ``offset_rad`` [rad] at zero rate, and keeps every
+    observation it is given (``seen``), e.g. for ``hardware.bench.run_stand_in``."""
+
+    def __init__(self, offset_rad: np.ndarray | float = 0.0) -> None:
+        self.offset_rad = offset_rad
+        self.seen: list[Observation] = []
+
+    def reset(self, obs: Observation) -> None:
+        self.target = obs.joints.q + self.offset_rad
+        self.seen = []
+
+    def step(self, obs: Observation) -> Command:
+        self.seen.append(obs)
+        return Command(obs.t, self.target.copy(), np.zeros_like(self.target))
