@@ -635,9 +635,11 @@ class HandDriver:
                 missing += [f"tactile[{r.finger}]" for r in self._tactile if r.seq < 0]
                 if self._object.seq < 0:
                     missing.append("object pose")
-                if self.hand_state is not HandState.ACTIVE:
+                if self.hand_state not in (HandState.ACTIVE, HandState.HOLD):
                     # The ACK said ACTIVE, but a joint state sent before it may still be in flight: wait
-                    # for the hand's own report, so the first observation does not say "hand idle".
+                    # for the hand's own report, so the first observation does not say "hand idle". HOLD
+                    # comes only after ACTIVE (the hand's watchdog, if this wait outlasted it): the stream
+                    # that starts next is a fresh command, which brings the hand back.
                     missing.append("a joint state reporting ACTIVE")
                 if self.cfg.lockstep and self._t_hand is None:
                     missing.append("the hand's clock (heartbeat)")

@@ -11,6 +11,7 @@ test_emulator_unit) and in lockstep (test_emulator).
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -31,8 +32,10 @@ from qproll.apps.loop import EndReason
 pytestmark = pytest.mark.slow
 RATE = 500.0
 DT = 1.0 / RATE
-# Readings this old are "stale" here: far beyond any stall of a loaded machine, and beyond the faults tested.
+# Limits far beyond any stall of a loaded machine (and beyond the faults tested): readings this old are
+# stale, an answer this late is missing.
 PATIENT = {
+    "connect_timeout_s": 30.0,
     "stale_limit_joints_s": 2.0,
     "stale_limit_tactile_s": 2.0,
     "stale_limit_object_s": 2.0,
@@ -41,10 +44,10 @@ PATIENT = {
 }
 
 _CONTROLLER = """
-import sys, numpy as np
+import json, sys, numpy as np
 from hardware.driver import HandDriver
 from qproll.control.plant import Command
-d = HandDriver({"hand_port": int(sys.argv[1]), "rate_hz": 500.0, **eval(sys.argv[2])})
+d = HandDriver({"hand_port": int(sys.argv[1]), "rate_hz": 500.0, **json.loads(sys.argv[2])})
 q = d.reset(0).joints.q.copy()
 for k in range(10**9):
     d.read(); d.write(Command(d.time, q, np.zeros_like(q))); d.step(0.002)
@@ -58,7 +61,7 @@ def test_hand_holds_then_stops_when_the_controller_process_dies() -> None:
     args = ["--fake-plant", "--command-timeout-s", str(timeout_s), "--stop-after-s", str(stop_after_s)]
     with EmulatorProcess(args, max_duration_s=60.0) as emu:
         ctl = subprocess.Popen(
-            [sys.executable, "-c", _CONTROLLER, str(emu.port), repr(PATIENT)],
+            [sys.executable, "-c", _CONTROLLER, str(emu.port), json.dumps(PATIENT)],
             stdout=subprocess.PIPE,
             text=True,
             env=dict(os.environ, OMP_NUM_THREADS="1"),
