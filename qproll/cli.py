@@ -219,7 +219,9 @@ def cmd_bench_tick(args: argparse.Namespace) -> int:
     task = load_task(args.task)
     check_task(task, kinematics=False)
     bench_tick = _backend("qproll.apps.bench_tick", "bench_tick", "qproll bench tick")
-    result = _as_dict(bench_tick(task, solvers=args.solver or None, ticks=args.ticks))
+    result = _as_dict(
+        bench_tick(task, solvers=args.solver or None, ticks=args.ticks, slow_paths=args.slow_paths)
+    )
     format_table = _backend("qproll.apps.bench_tick", "format_table", "qproll bench tick")
     print(format_table(result))
     if not args.json:
@@ -344,6 +346,11 @@ def build_parser() -> argparse.ArgumentParser:
     bt.add_argument("--solver", action="append", metavar="NAME", help="solver to time (repeatable)")
     bt.add_argument("--ticks", type=int, default=3000, metavar="N")
     bt.add_argument("--json", metavar="FILE")
+    bt.add_argument(
+        "--slow-paths",
+        action="store_true",
+        help="also time the slow paths (numpy assembly, full form, the baseline on the numpy rates)",
+    )
     bt.set_defaults(func=cmd_bench_tick)
     bs = bsub.add_parser("sim", help="time the simulated plant")
     bs.add_argument("task", metavar="TASK.yaml")

@@ -59,6 +59,7 @@ def _time_controller(controller, observations: list) -> dict:
     cpu = np.empty(len(observations) - 1)
     phases: dict[str, list[float]] = {}
     statuses: dict[str, int] = {}
+    formulations: dict[str, int] = {}
     # The recorded observations are many small objects; left to the collector, every full collection
     # would walk them and show up as a millisecond tick that the control loop itself does not have.
     gc.collect()
@@ -71,6 +72,7 @@ def _time_controller(controller, observations: list) -> dict:
         cpu[k] = time.thread_time() - c0
         info = controller.last_info
         statuses[info.status.value] = statuses.get(info.status.value, 0) + 1
+        formulations[info.formulation] = formulations.get(info.formulation, 0) + 1
         for name, v in info.phases_s.items():
             phases.setdefault(name, []).append(v)
     gc.unfreeze()
@@ -86,6 +88,8 @@ def _time_controller(controller, observations: list) -> dict:
         "ticks": len(us),
         "phases_us": {k: float(np.median(v) * 1e6) for k, v in phases.items()},
         "statuses": statuses,
+        "formulations": formulations,
+        "assembly": "compiled" if controller.problem.compiled else "numpy",
     }
 
 
@@ -95,6 +99,7 @@ def bench_tick(
     ticks: int = 2000,
     json_path: str | Path | None = None,
     observations: list | None = None,
+    slow_paths: bool = False,
 ) -> dict:
     """Time the QP controller per solver and the Ω-inversion baseline over ``ticks`` recorded ticks.
 
@@ -104,6 +109,9 @@ def bench_tick(
         ticks: number of timed ticks (≥ 2000 for the project's figures).
         json_path: where to write the result as JSON.
         observations: replay these instead of recording a run (joint names must be the model's order).
+        slow_paths: also time the slow paths on the reference mechanics (``qp-numpy``: the numpy
+            assembly, as without a C compiler; ``qp-full``: the full form, as near singular grasps;
+            ``feedforward-numpy``: the baseline's Ω inversion), with the first solver.
     """
     from qproll.control.controller import FeedforwardController, QPController
 
@@ -120,6 +128,15 @@ def bench_tick(
         result[f"qp:{name}"] = _time_controller(c, observations)
     _, ff = build_controller(task, names, partial(FeedforwardController, feedback=False))
     result["feedforward:none"] = _time_controller(ff, observations)
+    if slow_paths:
+        first = (solvers or DEFAULT_SOLVERS)[0]
+        slow = {
+            f"qp-numpy:{first}": partial(QPController, solver=first, assembly="numpy"),
+            f"qp-full:{first}": partial(QPController, solver=first, formulation="full"),
+            "feedforward-numpy:none": partial(FeedforwardController, feedback=False, assembly="numpy"),
+        }
+        for key, make in slow.items():
+            result[key] = _time_controller(build_controller(task, names, make)[1], observations)
     import casadi
     import daqp  # noqa: F401  (its version is not exposed; the import proves it is there)
     import ruckig

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from qproll._codegen_cache import find_compiler
 from qproll.apps.bench_tick import bench_tick, format_table
 
 
@@ -22,3 +23,28 @@ def test_bench_tick_reports_each_solver_and_the_baseline(cylinder_start, tmp_pat
         assert 0 < v["cpu_median_us"] and v["statuses"] == {"optimal": 20}
     assert json.loads(out.read_text())["qp:daqp"]["ticks"] == 20
     assert "qp:daqp" in format_table(r)
+
+
+def test_bench_tick_times_the_slow_paths_on_request(cylinder_start):
+    """With slow_paths the numpy assembly, the full form and the baseline on the numpy rates are timed on
+    the same ticks, and each ran the path it names (the formulation of its ticks)."""
+    task, _, _ = cylinder_start
+    r = bench_tick(task, solvers=["daqp"], ticks=10, slow_paths=True)
+    assert set(k for k in r if not k.startswith("_")) == {
+        "qp:daqp",
+        "feedforward:none",
+        "qp-numpy:daqp",
+        "qp-full:daqp",
+        "feedforward-numpy:none",
+    }
+    fast = "compiled" if find_compiler() is not None else "numpy"
+    expected = {
+        "qp:daqp": (fast, "condensed"),
+        "qp-numpy:daqp": ("numpy", "condensed"),
+        "qp-full:daqp": (fast, "full"),  # the full form always takes the reference mechanics
+        "feedforward-numpy:none": ("numpy", "feedforward"),
+    }
+    for key, (assembly, formulation) in expected.items():
+        v = r[key]
+        assert v["statuses"] == {"optimal": 10} and v["formulations"] == {formulation: 10}, (key, v)
+        assert v["assembly"] == assembly, key
