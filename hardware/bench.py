@@ -148,6 +148,9 @@ def main(argv: list[str] | None = None) -> int:
     import sys
 
     a = list(sys.argv[1:] if argv is None else argv)
+    if any(x in ("-h", "--help") for x in a):
+        print(main.__doc__)
+        return 0
     n = int(a[0]) if a else 10_000
     rt = int(a[1]) if len(a) > 1 else None
     print(json.dumps(run_benchmark(n_ticks=n, realtime_priority=rt), indent=2))

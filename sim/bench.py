@@ -344,14 +344,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--baseline",
         action="store_true",
-        help="also time the earlier plant in this process: the law from Python after each step, Newton",
+        help="also time the reference plant in this process: the law from Python after each step, Newton",
     )
     args = ap.parse_args(argv)
     for path in args.tasks:
         task = load_task(path)
         print(format_table(bench_plant(task, args.seconds, args.flexure_backend)))
         if args.baseline:
-            # the earlier plant (law from Python after each step, Newton), windows interleaved with this one
+            # the reference plant (law from Python after each step, Newton), windows interleaved with this one
             old = task.model_copy(deep=True)
             old.plant.sim.solver = "Newton"
             for sensors in (False, True):

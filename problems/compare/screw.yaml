@@ -61,11 +61,11 @@ scenarios:
       plant.sim.tactile.deflection_noise_m: 1.5e-5
       plant.sim.tactile.dropout_probability: 0.05
 
-  # Until commit 221215d the task's wrench goal was +1 N along +z: the object pushing its environment
-  # outward, the fingers lifting the knob against the thread (≈ 1.8 N through friction, gravity
-  # included). These scenarios keep that goal to show what it cost.
+  # A wrench goal of +1 N along +z: the object pushing its environment outward, the fingers lifting the
+  # knob against the thread (≈ 1.8 N through friction, gravity included). Where friction cannot give
+  # the goal, the goal must yield and the grasp be kept.
   - name: pull_out
-    description: wrench goal +1 N (the task before 221215d; lifts the knob out of the thread)
+    description: wrench goal +1 N (lifts the knob out of the thread)
     overrides:
       motion.wrench.target_n: 1.0
 

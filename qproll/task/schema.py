@@ -152,8 +152,9 @@ class FingertipConfig(Strict):
 class FlexureConfig(Strict):
     """The 6-dof flexure between anchor and fingertip.
 
-    ``damping_ratio`` sets a damping matrix proportional to K (D = 2ζ sqrt(m_eff) ...; see sim) in
-    the plant; ``max_deflection`` bounds the controller's predicted deflection (I6).
+    ``damping_s`` is the plant's stiffness-proportional damping time constant (D = damping_s · K [s],
+    docs/sim.md); ``max_rotation_rad`` and ``max_translation_m`` bound the controller's predicted
+    deflection (I6) and the grips ``qproll validate`` accepts.
     """
 
     stiffness: StiffnessConfig = Field(
