@@ -183,6 +183,7 @@ class _ControllerBase:
         if sensed.lost_contact:  # the anchor poses were not updated: do it for the start state
             self.kin.update(obs.joints.q)
         self.reference.reset(obs.t)
+        self.problem.reset()
         self.smoother.reset(obs.joints.q)
         self.dq_cmd[:] = 0.0
         self._V_pred[:] = 0.0

@@ -235,6 +235,11 @@ class QPProblem:
             P.g_surf[i] = g
             P.gradg_w[i] = R_o @ grad
 
+    def reset(self) -> None:
+        """Start a run: the σ_min check runs at the first tick and nothing of the last run's is kept."""
+        self._ticks = 0
+        self._sigma, self._near_singular = math.nan, False
+
     @property
     def compiled(self) -> bool:
         """Whether the compiled assembly is in use (else every tick takes the reference path)."""
