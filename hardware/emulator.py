@@ -224,16 +224,20 @@ class Emulator:
         }
         self._stop = False
         self.servos: Any = None  # hardware.dynamixel.bus_server.PlantServos, when the joints are on a bus
-        self.pty: Any = None  # ... and the pseudo-terminal it is served on
+        self.pty: Any = None  # ... and, in lockstep, the pseudo-terminal this loop serves them on
 
     def attach_bus(self, bus_cfg: Any, link: str | Path, faults: Any = None) -> None:
         """Serve the joints as Dynamixel servos on a pseudo-terminal linked at ``link`` (servo map
         ``bus_cfg``, a ``hardware.dynamixel.servo_map.BusConfig``): goal positions written on the bus
-        are the hand's joint commands; the tactile frames and object poses still go out over UDP."""
-        from hardware.dynamixel.bus_server import PlantServos, PtyBus
+        are the hand's joint commands; the tactile frames and object poses still go out over UDP. In
+        real time the servos answer from a process of their own (``PlantServos``), as servo firmware
+        answers whatever the rest of the hand is doing; in lockstep this loop answers them."""
+        from hardware.dynamixel.bus_server import PlantServos
 
-        self.servos = PlantServos(self.plant, bus_cfg, self._bus_command, faults)
-        self.pty = PtyBus(self.servos.bus, link, self._now, self.cfg.lockstep)
+        self.servos = PlantServos(
+            self.plant, bus_cfg, self._bus_command, link, self._now, faults, process=not self.cfg.lockstep
+        )
+        self.pty = self.servos.pty
 
     # -- clocks ----------------------------------------------------------------------------------------
 
@@ -440,6 +444,7 @@ class Emulator:
         r, _, _ = select.select([self.ep.sock, self.pty], [], [], max(0.0, timeout_s))
         if self.pty in r:
             self.pty.on_readable()
+            self.servos.apply_goal()
         self.pty.release()
         return self.ep.sock in r
 
@@ -500,7 +505,11 @@ class Emulator:
                 TerminationReason.COMMAND_TIMEOUT,
                 since_last_command_s=now - self._t_last_cmd,
             )
+        if self.servos is not None:
+            self.servos.apply_goal()
         self.plant.step(self.period_s)
+        if self.servos is not None:
+            self.servos.publish()
         if self._dead(now):
             if not self._was_dead:
                 self._was_dead = True
@@ -597,8 +606,8 @@ class Emulator:
                 self._serve_realtime()
         finally:
             self.ep.close()
-            if self.pty is not None:
-                self.pty.close()
+            if self.servos is not None:
+                self.servos.close()
         summary = self.summary()
         self._out(json.dumps(summary))
         return summary
@@ -619,9 +628,6 @@ class Emulator:
         while not self._stop and not self._expired():
             now = self._clock()
             wake = next_tick if not self._queue else min(next_tick, self._queue[0][0])
-            bus_due = self.pty.next_release() if self.pty is not None else None
-            if bus_due is not None:
-                wake = min(wake, bus_due)
             if self._wait(wake - now):
                 for data, addr in self.ep.recv_datagrams():
                     self._receive(data, addr)
@@ -658,7 +664,7 @@ class Emulator:
             "faults_tx": self.tx.counts,
             "faults_rx": self.rx.counts,
             **self.stats,
-            **({"bus": vars(self.servos.bus.stats)} if self.servos is not None else {}),
+            **({"bus": self.servos.stats()} if self.servos is not None else {}),
         }
 
 

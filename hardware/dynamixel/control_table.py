@@ -55,6 +55,7 @@ FIELDS: tuple[Field, ...] = (
     Field("present_temperature", 146, 1, False, False, default=30),  # [°C]
 )
 BY_NAME = {f.name: f for f in FIELDS}
+BY_ADDRESS = {f.address: f for f in FIELDS}
 TABLE_SIZE = 147  # [bytes] up to present_temperature
 
 # The block read every tick: present current, velocity, position (126..135), one contiguous read.

@@ -82,27 +82,16 @@ def crc16(data: bytes | bytearray, crc: int = 0) -> int:
 def stuff(body: bytes, prefix: bytes = b"") -> bytes:
     """``body`` with an ``FD`` inserted after every ``FF FF FD``; ``prefix`` (the bytes before it in the
     packet that the search runs across, the INST byte) is not returned."""
-    out = bytearray()
-    seq = bytearray(prefix)
-    for b in body:
-        out.append(b)
-        seq.append(b)
-        if len(seq) >= 3 and seq[-3:] == b"\xff\xff\xfd":
-            out.append(0xFD)
-            seq.append(0xFD)
-    return bytes(out)
+    # An inserted FD follows an FD, so it never starts or completes another FF FF FD: one pass of
+    # replace is the byte-by-byte rule. The prefix is at most two bytes, so every match ends in the body.
+    return (prefix + body).replace(b"\xff\xff\xfd", b"\xff\xff\xfd\xfd")[len(prefix) :]
 
 
 def unstuff(body: bytes) -> bytes:
     """The inverse of :func:`stuff`: the ``FD`` after every ``FF FF FD`` removed."""
-    out = bytearray()
-    i = 0
-    while i < len(body):
-        out.append(body[i])
-        if len(out) >= 3 and out[-3:] == b"\xff\xff\xfd" and i + 1 < len(body) and body[i + 1] == 0xFD:
-            i += 1  # the stuffed FD
-        i += 1
-    return bytes(out)
+    # Matches of FF FF FD FD cannot overlap, and a removal leaves FF FF FD, which the next byte cannot
+    # extend into another match: one pass of replace is the byte-by-byte rule.
+    return body.replace(b"\xff\xff\xfd\xfd", b"\xff\xff\xfd")
 
 
 def encode(dxl_id: int, inst: int, params: bytes = b"") -> bytes:

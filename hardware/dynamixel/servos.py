@@ -23,6 +23,8 @@ from hardware.dynamixel import packets as D
 Prob = Annotated[float, Field(ge=0.0, le=1.0)]
 NonNeg = Annotated[float, Field(ge=0.0)]
 BITS_PER_BYTE = 10  # start + 8 data + stop
+_ID = T.BY_NAME["id"].address
+_RETURN_DELAY = T.BY_NAME["return_delay_time"].address
 
 
 class BusFaults(BaseModel):
@@ -65,7 +67,7 @@ class Servo:
 
     @property
     def id(self) -> int:
-        return self.get("id")
+        return self.table[_ID]  # one byte, read on every reply: without the field lookup
 
     def get(self, name: str) -> int:
         f = T.BY_NAME[name]
@@ -103,7 +105,13 @@ class Servo:
         """Write ``data`` at ``address``; returns the status error (0: written)."""
         if address + len(data) > T.TABLE_SIZE or not data:
             return D.StatusError.DATA_RANGE
-        touched = [f for f in T.FIELDS if f.address < address + len(data) and address < f.address + f.size]
+        one = T.BY_ADDRESS.get(address)
+        if one is not None and one.size == len(data):
+            touched = [one]  # the common case, one whole field, without a scan of the table
+        else:
+            touched = [
+                f for f in T.FIELDS if f.address < address + len(data) and address < f.address + f.size
+            ]
         covered = sum(f.size for f in touched)
         if not touched or covered != len(data) or touched[0].address != address:
             return D.StatusError.DATA_LENGTH  # part of a field, or bytes between fields
@@ -111,17 +119,15 @@ class Servo:
             return D.StatusError.ACCESS
         if self.torque and any(f.eeprom for f in touched):
             return D.StatusError.ACCESS
-        new = bytearray(self.table)
-        new[address : address + len(data)] = data
         goal = T.BY_NAME["goal_position"]
         if any(f is goal for f in touched) and self.get("operating_mode") == T.OperatingMode.POSITION:
             # Only single-turn position mode enforces the position limits (the others are multi-turn).
-            g = T.to_int(new[goal.address : goal.address + 4], True)
+            g = T.to_int(data[goal.address - address : goal.address - address + 4], True)
             if not self.get("min_position_limit") <= g <= self.get("max_position_limit"):
                 return D.StatusError.DATA_LIMIT
         if self.hardware_error and any(f.name == "torque_enable" for f in touched) and data[0]:
             return D.StatusError.RESULT_FAIL  # torque stays off until a reboot
-        self.table[:] = new
+        self.table[address : address + len(data)] = data
         return 0
 
 
@@ -149,7 +155,7 @@ class ServoBus:
     """Servos on one bus at ``baud`` bit/s.
 
     Args:
-        refresh: called before a read is answered, to bring the present values up to date.
+        refresh: called before each instruction is handled, to bring the present values up to date.
         on_goal: called after goal positions were written (the IDs written).
         on_torque: called after a torque enable changed (the IDs).
     """
@@ -207,7 +213,7 @@ class ServoBus:
         return pkt
 
     def _delay_s(self, s: Servo) -> float:
-        return s.get("return_delay_time") * 2e-6 + self.faults.latency_s
+        return s.table[_RETURN_DELAY] * 2e-6 + self.faults.latency_s
 
     def handle(self, pkt: D.Packet | D.BadPacket, t_end: float) -> list[Reply]:
         """Answer one received packet whose last byte arrived at bus time ``t_end`` [s]."""
@@ -217,6 +223,7 @@ class ServoBus:
         self.stats.instructions += 1
         name = D.Instruction(pkt.inst).name if pkt.inst in D.Instruction._value2member_map_ else hex(pkt.inst)
         self.stats.counts[name] = self.stats.counts.get(name, 0) + 1
+        self._refresh()
         self._apply_time_faults(t_end)
         bcast = pkt.dxl_id == D.BROADCAST_ID
         targets = list(self.servos.values()) if bcast else [s for s in [self.servos.get(pkt.dxl_id)] if s]
@@ -241,7 +248,6 @@ class ServoBus:
                     continue
                 addr = p[0] | (p[1] << 8)
                 if inst == D.Instruction.READ:
-                    self._refresh()
                     err, data = s.read(addr, p[2] | (p[3] << 8))
                     send(s, self._status(s, err, data))
                 else:
@@ -254,7 +260,6 @@ class ServoBus:
                 self._on_torque([s.id])
         elif inst in (D.Instruction.SYNC_READ, D.Instruction.FAST_SYNC_READ) and bcast and len(p) >= 4:
             addr, length = p[0] | (p[1] << 8), p[2] | (p[3] << 8)
-            self._refresh()
             asked = [self.servos[i] for i in p[4:] if i in self.servos and not self._silent(i, t_end)]
             if inst == D.Instruction.SYNC_READ:
                 for s in asked:
