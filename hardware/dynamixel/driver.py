@@ -13,13 +13,19 @@ input voltage. ``activate``: the first state is read, goal positions are set to 
 torque goes on only when that posture is within ``torque_enable_tolerance_rad`` of the measured one.
 
 Each tick: one sync write of goal positions (the applied command), one sync (or fast sync) read of
-present current, velocity and position. A reply that times out, fails its CRC, comes from the wrong ID or
+present current, velocity and position. In real time the two go out back to back as the command is
+written, and the replies are collected when the controller next reads (or the I/O thread next ticks):
+the exchange runs on the wire while the controller waits for its next period instead of the controller
+waiting for it, and the reading carries the time its request went out, so its age is what the
+supervisor and the controller see. The line is half duplex: nothing is sent before the exchange in
+flight is collected (or its time is up). In lockstep the read is one blocking exchange after the
+hand's clock has advanced. A reply that times out, fails its CRC, comes from the wrong ID or
 carries a status error is counted and named in the log with its servo and joint, its data discarded, and
 the servos that failed are read again while the tick's budget (``retries``) lasts. A servo not read keeps
 its last capture time, and the joint reading's capture time is the oldest of its servos': the supervisor
 sees the age and applies its stale policy (hold, then stop). A status with the alert bit set makes the
 backend read Hardware Error Status and the supervisor stops the hand (SERVO_FAULT), as does an input
-voltage out of range (checked every ``health_every`` ticks). On stop the servos hold the applied posture or
+voltage out of range (one servo's, in turn, every ``HEALTH_EVERY`` reads). On stop the servos hold the applied posture or
 go limp (``on_stop``).
 """
 
@@ -30,6 +36,7 @@ import math
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -41,13 +48,14 @@ from hardware.dynamixel import control_table as T
 from hardware.dynamixel import packets as D
 from hardware.dynamixel.port import SerialBus
 from hardware.dynamixel.servo_map import BusConfig, JointMap, load_bus_config
+from hardware.dynamixel.servos import wire_time_s
 from hardware.states import TerminationReason, WireMode
 from hardware.supervisor import SupervisorOutput
-from qproll.control.plant import JointReading
+from qproll.control.plant import JointReading, Observation
 
 log = logging.getLogger("hardware.dynamixel")
 
-HEALTH_EVERY = 50  # ticks between reads of input voltage and temperature
+HEALTH_EVERY = 5  # bus reads between reads of one servo's input voltage (the servos in turn)
 _SETUP_TIMEOUT_S = 0.05  # per reply at start-up (not on the tick's budget) ...
 _SETUP_TRIES = 5  # ... and tries per instruction
 # In lockstep the emulator answers at once, all replies in one burst: this much wall-clock silence is a
@@ -58,6 +66,17 @@ _LOCKSTEP_SILENCE_S = 0.25
 def _status_name(error: int) -> str:
     e = error & 0x7F
     return D.StatusError(e).name.lower() if e in D.StatusError._value2member_map_ else f"status error {e}"
+
+
+@dataclass
+class _Exchange:
+    """A state read in flight: its IDs, when its request went out on the hand's clock [s], the local
+    clock's deadline for its replies [s] and how many replies complete it."""
+
+    ids: list[int]
+    t_read: float
+    deadline: float
+    n_replies: int
 
 
 class BusFault(HardwareError):
@@ -95,6 +114,9 @@ class DynamixelDriver(HandDriver):
         self.torque_on = False
         self.bus_reads = 0
         self.models: dict[int, int] = {}
+        self._inflight: _Exchange | None = None
+        self._t_exchange = -math.inf  # local clock when the last pipelined exchange went out [s]
+        self._health_next = 0  # the servo whose input voltage is read next
 
     @classmethod
     def for_task(cls, task: Any) -> DynamixelDriver:
@@ -119,6 +141,7 @@ class DynamixelDriver(HandDriver):
             self._velocity_units = np.zeros(n)
             self.current = np.zeros(n)
             self._bus_seq = -1
+            self._inflight = None
             self.port = SerialBus(self.cfg.port, self.bus_cfg.baud_rate, self.clock)
             self._setup_servos()
         except BaseException:
@@ -167,6 +190,7 @@ class DynamixelDriver(HandDriver):
             finally:
                 self.port.close()
                 self.port = None
+                self._inflight = None
 
     # -- the bus ---------------------------------------------------------------------------------------
 
@@ -179,10 +203,6 @@ class DynamixelDriver(HandDriver):
         if self.port is None:
             raise HardwareError("the bus is not open")
         return self.port
-
-    @property
-    def _t_bus(self) -> float:
-        return float(np.min(self._servo_t)) if self.map is not None else -math.inf
 
     def _fault(self, kind: str, dxl_id: int, detail: str = "") -> None:
         """Count a bus fault and log it with its servo and joint (a repeat within a second is counted,
@@ -199,9 +219,20 @@ class DynamixelDriver(HandDriver):
             self.fault_log.append(e)
             log.warning("bus %s: servo %d (%s) %s", kind, dxl_id, joint, detail)
 
+    @property
+    def _pipelined(self) -> bool:
+        return not self.cfg.lockstep
+
+    def _line_free(self) -> None:
+        """Half duplex: the exchange in flight is collected (waiting for its replies until its deadline)
+        before anything else is sent."""
+        if self._inflight is not None:
+            self._collect(wait=True)
+
     def _bus_request(
         self, pkt: bytes, n: int, reply_bytes: int, timeout_s: float
     ) -> list[D.Packet | D.BadPacket]:
+        self._line_free()
         # In lockstep only a reply that never comes is a timeout: how busy the machine is must not matter.
         if self.cfg.lockstep:
             return self._port().transact(pkt, n, reply_bytes, _LOCKSTEP_SILENCE_S, burst=True)
@@ -296,9 +327,15 @@ class DynamixelDriver(HandDriver):
         self._health(startup=True)
 
     def _health(self, startup: bool = False) -> None:
-        """Input voltage of every servo against its range: out of it ⇒ stop (or refuse to start)."""
+        """Input voltage against its range: out of it ⇒ stop (or refuse to start). At start-up every
+        servo's; then one servo's per call, in turn, so that no tick pays for a read of them all."""
         m = self._map()
-        for i, j in zip(m.ids, m.joint_names, strict=True):
+        if startup:
+            which = list(range(len(m.ids)))
+        else:
+            which = [self._health_next]
+            self._health_next = (self._health_next + 1) % len(m.ids)
+        for i, j in ((m.ids[k], m.joint_names[k]) for k in which):
             v = self._read(i, "present_input_voltage")
             if v is None:
                 continue  # counted as a fault; the joint state's age is what the supervisor watches
@@ -329,16 +366,22 @@ class DynamixelDriver(HandDriver):
             return got[0].params[0]
         return None
 
-    def _write_goals(self, q: np.ndarray) -> None:
+    def _goal_packet(self, q: np.ndarray) -> bytes:
+        """The sync write of goal positions for ``q`` [rad], clamped to the joint limits."""
         m = self._map()
         ticks = np.clip(m.ticks(q), self._goal_lo, self._goal_hi)
         f = T.BY_NAME["goal_position"]
         data = {i: T.to_bytes(int(t), 4, True) for i, t in zip(m.ids, ticks, strict=True)}
-        self._port().send(D.sync_write(f.address, f.size, data))
+        return D.sync_write(f.address, f.size, data)
+
+    def _write_goals(self, q: np.ndarray) -> None:
+        self._line_free()
+        self._port().send(self._goal_packet(q))
 
     def _torque_off(self) -> None:
         f = T.BY_NAME["torque_enable"]
         m = self._map()
+        self._line_free()
         self._port().send(D.sync_write(f.address, 1, {i: b"\x00" for i in m.ids}))
         self.torque_on = False
 
@@ -353,6 +396,11 @@ class DynamixelDriver(HandDriver):
                 break
             todo = self._read_state(todo, t_read)
             t_read = self._hand_now()
+        self._after_read()
+
+    def _after_read(self) -> None:
+        """A state read is done: the health check in turn, and the joint reading from every servo's
+        latest good values."""
         self.bus_reads += 1
         if self.bus_reads % HEALTH_EVERY == 0 and self._phase == "active":
             self._health()
@@ -362,15 +410,60 @@ class DynamixelDriver(HandDriver):
             float(np.min(self._servo_t)), self._bus_seq, self._servo_q.copy(), self._servo_dq.copy()
         )
 
+    def _state_request(self, ids: list[int]) -> tuple[bytes, int, int]:
+        """The sync (or fast sync) read of the state block of ``ids``: packet, replies and reply bytes."""
+        L = T.STATE_LENGTH
+        pkt = D.sync_read(T.STATE_ADDRESS, L, ids, fast=self.bus_cfg.read == "fast_sync")
+        if self.bus_cfg.read == "fast_sync":
+            return pkt, 1, 11 + len(ids) * (L + 4)
+        return pkt, len(ids), len(ids) * (11 + L)
+
+    def _exchange(self, q: np.ndarray) -> None:
+        """Real time, the lock held: the goals for ``q`` [rad] and the state request, back to back in one
+        write; the replies are collected later (:meth:`_collect`)."""
+        self._line_free()
+        port = self._port()
+        goals = self._goal_packet(q)
+        ids = list(self._map().ids)
+        pkt, n, reply_bytes = self._state_request(ids)
+        t_read = self._hand_now()
+        port.begin(goals + pkt)
+        wire = wire_time_s(len(goals) + len(pkt) + reply_bytes, self.bus_cfg.baud_rate)
+        self._t_exchange = self.clock()
+        self._inflight = _Exchange(ids, t_read, self._t_exchange + wire + self.bus_cfg.reply_timeout_s, n)
+
+    def _collect(self, wait: bool) -> None:
+        """The replies of the exchange in flight. Complete, or its deadline passed (or ``wait``: waiting
+        for it), they are taken as one read, the failed servos read again while ``retries`` last;
+        otherwise the exchange stays in flight."""
+        x = self._inflight
+        if x is None:
+            return
+        got = self._port().collect(x.n_replies, x.deadline if wait else -math.inf)
+        if len(got) < x.n_replies and not wait and self.clock() < x.deadline:
+            return
+        self._inflight = None
+        todo = self._take_state(x.ids, got, x.t_read)
+        for _ in range(self.bus_cfg.retries):
+            if not todo:
+                break
+            todo = self._read_state(todo, self._hand_now())
+        self._after_read()
+
     def _read_state(self, ids: list[int], t_read: float) -> list[int]:
-        """One sync read of the state block of ``ids``; returns the IDs not read."""
+        """One blocking sync read of the state block of ``ids``; returns the IDs not read."""
+        pkt, n, reply_bytes = self._state_request(ids)
+        return self._take_state(
+            ids, self._bus_request(pkt, n, reply_bytes, self.bus_cfg.reply_timeout_s), t_read
+        )
+
+    def _take_state(self, ids: list[int], replies: list[D.Packet | D.BadPacket], t_read: float) -> list[int]:
+        """The replies of a state read of ``ids`` requested at ``t_read`` [s], each checked; the good
+        values stored with that time. Returns the IDs not read."""
         m = self._map()
         L = T.STATE_LENGTH
-        fast = self.bus_cfg.read == "fast_sync"
-        pkt = D.sync_read(T.STATE_ADDRESS, L, ids, fast=fast)
         got: dict[int, bytes] = {}
-        if fast:
-            replies = self._bus_request(pkt, 1, 11 + len(ids) * (L + 4), self.bus_cfg.reply_timeout_s)
+        if self.bus_cfg.read == "fast_sync":
             r = replies[0] if replies else None
             if r is None:
                 for i in ids:
@@ -404,7 +497,6 @@ class DynamixelDriver(HandDriver):
                     if segs and i not in seg_ids:
                         self._fault("timeout", i, "fast sync read: no segment")
         else:
-            replies = self._bus_request(pkt, len(ids), len(ids) * (11 + L), self.bus_cfg.reply_timeout_s)
             bad: list[str] = []
             # Servos answer in the order of the ID list, a silent one skipped; when all answered, each reply
             # is in its own slot. A reply out of that order, from an ID not asked or from an ID that answers
@@ -467,14 +559,29 @@ class DynamixelDriver(HandDriver):
             if self.torque_on:
                 self._torque_off()
             return
-        self._write_goals(out.command.q_des)
+        if self._pipelined and self.torque_on:
+            self._exchange(out.command.q_des)
+        else:
+            self._write_goals(out.command.q_des)
+
+    def read(self) -> Observation:
+        """As the base driver's, with the replies of the exchange in flight taken first if they are all
+        there (read() never waits for the bus, as it never waits for UDP)."""
+        with self._lock:
+            if self._inflight is not None and self.port is not None:
+                self._collect(wait=False)
+        return super().read()
 
     def _periodic(self) -> None:
-        # The bus is read here, once per period: in lockstep after the hand's clock has advanced, in real
-        # time by the I/O thread, so that read() never waits for the bus (as it never waits for UDP).
+        # In lockstep the bus is read here, after the hand's clock has advanced. In real time every
+        # command sent starts an exchange (_transmit); here the I/O thread collects one whose time is up,
+        # and reads the bus itself when no command has gone out for more than a period (stopped).
         if self.map is not None and self._phase == "active":
-            stale_after = 0.0 if self.cfg.lockstep else 0.5 * self.cfg.period_s
-            if self._hand_now() - self._t_bus >= stale_after:
+            if self.cfg.lockstep:
+                self._bus_cycle()
+            elif self._inflight is not None:
+                self._collect(wait=False)
+            elif self.clock() - self._t_exchange >= 1.5 * self.cfg.period_s:
                 self._bus_cycle()
         super()._periodic()
 

@@ -27,6 +27,7 @@ class SerialBus:
         self.clock = clock
         self.ser = serial.Serial(path, baud, timeout=0, write_timeout=1.0)
         self._parser = D.Parser()
+        self._got: list[D.Packet | D.BadPacket] = []
         self.bytes_out = 0
         self.bytes_in = 0
 
@@ -35,33 +36,40 @@ class SerialBus:
         self.ser.write(pkt)
         self.bytes_out += len(pkt)
 
-    def transact(
-        self, pkt: bytes, n_replies: int, reply_bytes: int, timeout_s: float, burst: bool = False
-    ) -> list[D.Packet | D.BadPacket]:
-        """Send ``pkt`` and collect up to ``n_replies`` packets; waits at most the wire time of the request
-        and of ``reply_bytes`` reply bytes plus ``timeout_s`` [s]. Bytes left from an earlier exchange
-        are dropped first (a late reply must not pass for this one's). ``burst`` (the emulator in
-        lockstep writes an instruction's replies at once): the answer is complete when the bytes stop
-        with no packet cut short, however few replies came."""
+    def begin(self, pkt: bytes) -> None:
+        """Start an exchange: drop bytes left from an earlier one (a late reply must not pass for this
+        one's), then send ``pkt``; :meth:`collect` gathers the replies."""
         self.ser.reset_input_buffer()
         self._parser.reset()
+        self._got = []
         self.send(pkt)
-        deadline = self.clock() + wire_time_s(len(pkt) + reply_bytes, self.baud) + timeout_s
-        got: list[D.Packet | D.BadPacket] = []
+
+    def collect(self, n_replies: int, deadline: float, burst: bool = False) -> list[D.Packet | D.BadPacket]:
+        """The replies of the exchange begun last, waiting until ``n_replies`` have come or the clock
+        reaches ``deadline`` [s] (a deadline already past: only what has arrived, without waiting).
+        ``burst`` (the emulator in lockstep writes an instruction's replies at once): the answer is
+        complete when the bytes stop with no packet cut short, however few replies came."""
         fd = self.ser.fileno()
-        while len(got) < n_replies:
-            left = deadline - self.clock()
-            if left <= 0.0:
-                break
+        while len(self._got) < n_replies:
+            left = max(0.0, deadline - self.clock())
             r, _, _ = select.select([fd], [], [], left)
             if not r:
                 break
             data = self.ser.read(self.ser.in_waiting or 1)
             self.bytes_in += len(data)
-            got += self._parser.feed(data)
+            self._got += self._parser.feed(data)
             if burst and self._parser.pending() == 0 and not select.select([fd], [], [], 0.0)[0]:
                 break
-        return got
+        return list(self._got)
+
+    def transact(
+        self, pkt: bytes, n_replies: int, reply_bytes: int, timeout_s: float, burst: bool = False
+    ) -> list[D.Packet | D.BadPacket]:
+        """Send ``pkt`` and collect up to ``n_replies`` packets; waits at most the wire time of the request
+        and of ``reply_bytes`` reply bytes plus ``timeout_s`` [s]."""
+        self.begin(pkt)
+        deadline = self.clock() + wire_time_s(len(pkt) + reply_bytes, self.baud) + timeout_s
+        return self.collect(n_replies, deadline, burst)
 
     def close(self) -> None:
         self.ser.close()
