@@ -31,6 +31,7 @@ import json
 import logging
 import math
 import os
+import select
 import sys
 import threading
 import time
@@ -692,13 +693,17 @@ class HandDriver:
         while not self._stop_io.is_set():
             period = self.cfg.period_s
             now = self.clock()
+            extra = self._io_fds()
             try:
-                readable = ep.wait_readable(min(next_tick - now, period))
+                ready = select.select([ep.sock, *extra], [], [], max(0.0, min(next_tick - now, period)))[0]
             except (OSError, ValueError):
                 return  # socket closed under us during shutdown
-            if readable:
+            if ep.sock in ready:
                 with self._cv:
                     self._receive()
+            if any(fd in ready for fd in extra):
+                with self._lock:
+                    self._io_ready()
             now = self.clock()
             if now >= next_tick:
                 next_tick += period
@@ -715,6 +720,14 @@ class HandDriver:
                         # backstop if this keeps failing.
                         self.io_errors += 1
                         log.exception("driver I/O tick failed (%d so far)", self.io_errors)
+
+    def _io_fds(self) -> list[int]:
+        """File descriptors besides the hand's socket that the I/O thread wakes on (a bus backend's port
+        while replies are awaited); read without the lock, so a change is seen within a period."""
+        return []
+
+    def _io_ready(self) -> None:
+        """One of :meth:`_io_fds` is readable (the lock held)."""
 
     def _periodic(self) -> None:
         """Once per command period, the lock held: the readings' ages into the stale policy, and the

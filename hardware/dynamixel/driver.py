@@ -14,12 +14,13 @@ torque goes on only when that posture is within ``torque_enable_tolerance_rad`` 
 
 Each tick: one sync write of goal positions (the applied command), one sync (or fast sync) read of
 present current, velocity and position. In real time the two go out back to back as the command is
-written, and the replies are collected when the controller next reads (or the I/O thread next ticks):
-the exchange runs on the wire while the controller waits for its next period instead of the controller
-waiting for it, and the reading carries the time its request went out, so its age is what the
-supervisor and the controller see. The line is half duplex: nothing is sent before the exchange in
-flight is collected (or its time is up). In lockstep the read is one blocking exchange after the
-hand's clock has advanced. A reply that times out, fails its CRC, comes from the wrong ID or
+written, and the I/O thread collects the replies as they arrive: the exchange runs on the wire while the
+controller computes or waits for its next period, instead of the controller waiting for it, and the
+reading carries the time its request went out, so its age is what the supervisor and the controller see.
+The line is half duplex: a command written while the exchange before it is still being answered is
+held, and sent (the latest one) as soon as that exchange is collected or its time is up; the controller
+never waits for the bus. In lockstep the read is one blocking exchange after the hand's clock has
+advanced. A reply that times out, fails its CRC, comes from the wrong ID or
 carries a status error is counted and named in the log with its servo and joint, its data discarded, and
 the servos that failed are read again while the tick's budget (``retries``) lasts. A servo not read keeps
 its last capture time, and the joint reading's capture time is the oldest of its servos': the supervisor
@@ -51,7 +52,7 @@ from hardware.dynamixel.servo_map import BusConfig, JointMap, load_bus_config
 from hardware.dynamixel.servos import wire_time_s
 from hardware.states import TerminationReason, WireMode
 from hardware.supervisor import SupervisorOutput
-from qproll.control.plant import JointReading, Observation
+from qproll.control.plant import JointReading
 
 log = logging.getLogger("hardware.dynamixel")
 
@@ -115,6 +116,7 @@ class DynamixelDriver(HandDriver):
         self.bus_reads = 0
         self.models: dict[int, int] = {}
         self._inflight: _Exchange | None = None
+        self._held: np.ndarray | None = None  # a command written while the line was busy [rad]
         self._t_exchange = -math.inf  # local clock when the last pipelined exchange went out [s]
         self._health_next = 0  # the servo whose input voltage is read next
 
@@ -141,7 +143,7 @@ class DynamixelDriver(HandDriver):
             self._velocity_units = np.zeros(n)
             self.current = np.zeros(n)
             self._bus_seq = -1
-            self._inflight = None
+            self._inflight = self._held = None
             self.port = SerialBus(self.cfg.port, self.bus_cfg.baud_rate, self.clock)
             self._setup_servos()
         except BaseException:
@@ -185,12 +187,15 @@ class DynamixelDriver(HandDriver):
         super()._shutdown_io()  # the I/O thread first: nothing else uses the port after this
         if self.port is not None:
             try:
+                self._line_free()
+                self._send_held()  # the last command written, if the line was busy then
+                self._line_free()
                 if self.torque_on and self.bus_cfg.on_stop == "torque_off":
                     self._torque_off()
             finally:
                 self.port.close()
                 self.port = None
-                self._inflight = None
+                self._inflight = self._held = None
 
     # -- the bus ---------------------------------------------------------------------------------------
 
@@ -559,28 +564,44 @@ class DynamixelDriver(HandDriver):
             if self.torque_on:
                 self._torque_off()
             return
-        if self._pipelined and self.torque_on:
+        if not (self._pipelined and self.torque_on):
+            self._write_goals(out.command.q_des)
+            return
+        if self._inflight is not None:
+            self._collect(wait=False)
+        if self._inflight is None:
+            self._held = None
             self._exchange(out.command.q_des)
         else:
-            self._write_goals(out.command.q_des)
+            self._held = out.command.q_des  # sent when the line is free (_io_ready, _periodic)
 
-    def read(self) -> Observation:
-        """As the base driver's, with the replies of the exchange in flight taken first if they are all
-        there (read() never waits for the bus, as it never waits for UDP)."""
-        with self._lock:
-            if self._inflight is not None and self.port is not None:
-                self._collect(wait=False)
-        return super().read()
+    def _send_held(self) -> None:
+        if self._inflight is None and self._held is not None and self.torque_on:
+            q, self._held = self._held, None
+            self._exchange(q)
+
+    def _io_fds(self) -> list[int]:
+        port = self.port
+        return [port.fileno()] if self._inflight is not None and port is not None else []
+
+    def _io_ready(self) -> None:
+        # Replies have arrived: collected at once (a fresh reading for the controller's next read()),
+        # and a held command goes out on the freed line.
+        if self._inflight is not None and self.port is not None:
+            self._collect(wait=False)
+            self._send_held()
 
     def _periodic(self) -> None:
         # In lockstep the bus is read here, after the hand's clock has advanced. In real time every
-        # command sent starts an exchange (_transmit); here the I/O thread collects one whose time is up,
-        # and reads the bus itself when no command has gone out for more than a period (stopped).
+        # command sent starts an exchange (_transmit) and the I/O thread collects it as its replies
+        # arrive (_io_ready); here it collects one whose time is up, and reads the bus itself when no
+        # command has gone out for more than a period (stopped).
         if self.map is not None and self._phase == "active":
             if self.cfg.lockstep:
                 self._bus_cycle()
             elif self._inflight is not None:
                 self._collect(wait=False)
+                self._send_held()
             elif self.clock() - self._t_exchange >= 1.5 * self.cfg.period_s:
                 self._bus_cycle()
         super()._periodic()

@@ -71,5 +71,8 @@ class SerialBus:
         deadline = self.clock() + wire_time_s(len(pkt) + reply_bytes, self.baud) + timeout_s
         return self.collect(n_replies, deadline, burst)
 
+    def fileno(self) -> int:
+        return self.ser.fileno()
+
     def close(self) -> None:
         self.ser.close()

@@ -132,3 +132,31 @@ def test_corrupted_and_wrong_id_replies_are_counted_and_never_read(bus: Bus) -> 
 def test_a_voltage_out_of_range_refuses_the_start(bus: Bus) -> None:
     with pytest.raises(BusFault, match=r"servo 1 \(finger0_joint0\): input voltage 7.0 V"):
         bus.driver.configure()
+
+
+def _torque_enable_read_by_the_sdk(link: Path) -> list[int]:
+    """Torque Enable (64) of servos 1-9, read by ``dynamixel_sdk`` (an independent client) on ``link``."""
+    import dynamixel_sdk as sdk
+
+    port = sdk.PortHandler(str(link))
+    assert port.openPort() and port.setBaudRate(4_000_000)
+    ph = sdk.PacketHandler(2.0)
+    try:
+        got = [ph.read1ByteTxRx(port, i, T.BY_NAME["torque_enable"].address) for i in range(1, 10)]
+    finally:
+        port.closePort()
+    assert all(r[1:] == (sdk.COMM_SUCCESS, 0) for r in got), got
+    return [r[0] for r in got]
+
+
+@pytest.mark.parametrize(
+    ("bus", "torque_after"),
+    [((None, {"on_stop": "torque_off"}), 0), ((None, {"on_stop": "hold"}), 1)],
+    indirect=["bus"],
+)
+def test_on_stop_leaves_the_torque_as_configured(bus: Bus, torque_after: int) -> None:
+    d = bus.driver
+    result, _ = run_stand_in(d, fake_task(), 100, deactivate=True)
+    assert result.end_reason.value == "completed", result.message
+    d.close()  # the backend lets go of the port; the servos keep what it left them with
+    assert _torque_enable_read_by_the_sdk(bus.link) == [torque_after] * 9
