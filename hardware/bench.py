@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import os
 import platform
+from pathlib import Path
 
 import numpy as np
 
@@ -148,8 +149,71 @@ def run_benchmark(
     }
 
 
+def measure_latency(task: TaskConfig, n_ticks: int = 2500) -> dict[str, float]:
+    """The hand's command and state latency [s] (``HandDriver.measured_latency``) as its driver sees it,
+    the stand-in run for ``n_ticks`` ticks through the task's ``plant.hardware`` (the hand or its
+    emulator, on the UDP link or the servo bus), in real time as the hand will run."""
+    from qproll.apps.build import make_plant
+
+    drv = make_plant(task.model_copy(update={"plant": task.plant.model_copy(update={"kind": "hardware"})}))
+    try:
+        # The latency is measured, not the run: the loop rides out the supervisor's holds to the last tick.
+        loop = task.loop.model_copy(update={"hold_timeout_s": n_ticks / task.loop.rate_hz})
+        run_stand_in(
+            drv, task.model_copy(update={"loop": loop}), n_ticks, SineController(0.05), deactivate=True
+        )
+        return drv.measured_latency()
+    finally:
+        drv.close()
+
+
+def record_latency(servo_map: Path, latency: dict[str, float]) -> None:
+    """Write ``latency`` as the ``latency`` block of the hardware file ``servo_map`` (its other lines,
+    comments included, are kept; a ``latency`` block already there is replaced)."""
+    lines = servo_map.read_text().splitlines()
+    out, skip = [], False
+    for ln in lines:
+        if ln.startswith("latency:"):
+            skip = True
+            continue
+        if skip and ln.startswith((" ", "\t")):
+            continue
+        skip = False
+        out.append(ln)
+    out += [
+        "latency:  # measured by its driver (python -m hardware.bench latency) [s]",
+        f"  command_s: {latency['command_s']:.6f}",
+        f"  state_s: {latency['state_s']:.6f}",
+    ]
+    servo_map.write_text("\n".join(out) + "\n")
+
+
+def _latency_main(a: list[str]) -> int:
+    """``python -m hardware.bench latency TASK.yaml [N_TICKS] [--write]``: measure the latency through the
+    task's ``plant.hardware`` (start the emulator first, or have the hand up), print it as JSON and, with
+    ``--write``, record it in the hardware file the task names (``plant.hardware.servo_map``)."""
+    import json
+
+    from qproll.task.loading import load_task
+
+    write = "--write" in a
+    a = [x for x in a if x != "--write"]
+    task = load_task(a[0])
+    lat = measure_latency(task, int(a[1]) if len(a) > 1 else 2500)
+    print(json.dumps({**lat, "load_average_1_5_15": list(os.getloadavg())}))
+    if write:
+        from hardware.dynamixel.servo_map import load_bus_config, servo_map_path
+
+        path = servo_map_path(task)
+        record_latency(path, lat)
+        load_bus_config(path)  # what was written still reads as a hardware file
+        print(f"recorded in {path}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m hardware.bench [N_TICKS] [RT_PRIORITY]`` prints :func:`run_benchmark` as JSON."""
+    """``python -m hardware.bench [N_TICKS] [RT_PRIORITY]`` prints :func:`run_benchmark` as JSON;
+    ``python -m hardware.bench latency TASK.yaml [N_TICKS] [--write]`` measures the hand's latency."""
     import json
     import sys
 
@@ -157,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     if any(x in ("-h", "--help") for x in a):
         print(main.__doc__)
         return 0
+    if a and a[0] == "latency":
+        return _latency_main(a[1:])
     n = int(a[0]) if a else 10_000
     rt = int(a[1]) if len(a) > 1 else None
     print(json.dumps(run_benchmark(n_ticks=n, realtime_priority=rt), indent=2))

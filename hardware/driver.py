@@ -122,6 +122,7 @@ class HandDriver:
         self.interventions: list[Intervention] = []  # changes only; every one is in command_log
         self._last_noted: dict[str, tuple[str, float]] = {}
         self.rtt_s: deque[float] = deque(maxlen=200_000)
+        self.state_age_s: deque[float] = deque(maxlen=200_000)  # the joint reading's age at each read()
         self._pending_rtt: dict[int, float] = {}
         self.step_lateness_s: deque[float] = deque(maxlen=200_000)
         self.deadline_misses = 0
@@ -311,6 +312,8 @@ class HandDriver:
             sup = self._sup()
             now = self._hand_now()
             j = self._joints
+            if self._phase == "active" and math.isfinite(j.t_capture):
+                self.state_age_s.append(now - j.t_capture)
             joints = JointReading(
                 j.t_capture, j.seq, j.q.copy(), j.dq.copy(), now - j.t_capture > self.cfg.stale_limit_joints_s
             )
@@ -464,6 +467,16 @@ class HandDriver:
                 "command_log_rows": len(self.command_log),
                 "command_log_dropped": self.command_log_dropped,
             }
+
+    def measured_latency(self) -> dict[str, float]:
+        """The hand's latency as this driver has seen it, in the terms of the task's ``plant.latency``
+        [s]: ``state_s`` the median age of the joint reading at ``read()``; ``command_s`` the median round
+        trip command → the first joint state that echoes it, less that age (the rest of the trip is the
+        command's way to the hand and its taking effect there)."""
+        with self._lock:
+            age = float(np.median(self.state_age_s)) if self.state_age_s else math.nan
+            rtt = float(np.median(self.rtt_s)) if self.rtt_s else math.nan
+        return {"command_s": max(0.0, rtt - age), "state_s": age}
 
     def command_log_arrays(self) -> dict[str, np.ndarray]:
         """The command log as arrays (NaN where a substitute had no desired command), e.g. for ``np.savez``."""

@@ -35,7 +35,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -116,7 +116,9 @@ class DynamixelDriver(HandDriver):
         self.bus_reads = 0
         self.models: dict[int, int] = {}
         self._inflight: _Exchange | None = None
-        self._held: np.ndarray | None = None  # a command written while the line was busy [rad]
+        self._held: np.ndarray | None = None  # a command written while the line was busy [rad] ...
+        self._t_held = 0.0  # ... and when it was written (local clock) [s]
+        self.command_delay_s: deque[float] = deque(maxlen=200_000)  # write() → goals on the wire [s]
         self._t_exchange = -math.inf  # local clock when the last pipelined exchange went out [s]
         self._health_next = 0  # the servo whose input voltage is read next
 
@@ -381,7 +383,9 @@ class DynamixelDriver(HandDriver):
 
     def _write_goals(self, q: np.ndarray) -> None:
         self._line_free()
-        self._port().send(self._goal_packet(q))
+        pkt = self._goal_packet(q)
+        self._port().send(pkt)
+        self.command_delay_s.append(wire_time_s(len(pkt), self.bus_cfg.baud_rate))
 
     def _torque_off(self) -> None:
         f = T.BY_NAME["torque_enable"]
@@ -423,9 +427,10 @@ class DynamixelDriver(HandDriver):
             return pkt, 1, 11 + len(ids) * (L + 4)
         return pkt, len(ids), len(ids) * (11 + L)
 
-    def _exchange(self, q: np.ndarray) -> None:
-        """Real time, the lock held: the goals for ``q`` [rad] and the state request, back to back in one
-        write; the replies are collected later (:meth:`_collect`)."""
+    def _exchange(self, q: np.ndarray, t_written: float) -> None:
+        """Real time, the lock held: the goals for ``q`` [rad] (written at ``t_written``, local clock [s])
+        and the state request, back to back in one write; the replies are collected later
+        (:meth:`_collect`)."""
         self._line_free()
         port = self._port()
         goals = self._goal_packet(q)
@@ -435,6 +440,9 @@ class DynamixelDriver(HandDriver):
         port.begin(goals + pkt)
         wire = wire_time_s(len(goals) + len(pkt) + reply_bytes, self.bus_cfg.baud_rate)
         self._t_exchange = self.clock()
+        self.command_delay_s.append(
+            self._t_exchange - t_written + wire_time_s(len(goals), self.bus_cfg.baud_rate)
+        )
         self._inflight = _Exchange(ids, t_read, self._t_exchange + wire + self.bus_cfg.reply_timeout_s, n)
 
     def _collect(self, wait: bool) -> None:
@@ -571,14 +579,15 @@ class DynamixelDriver(HandDriver):
             self._collect(wait=False)
         if self._inflight is None:
             self._held = None
-            self._exchange(out.command.q_des)
+            self._exchange(out.command.q_des, self.clock())
         else:
-            self._held = out.command.q_des  # sent when the line is free (_io_ready, _periodic)
+            # sent when the line is free (_io_ready, _periodic); a newer command replaces it
+            self._held, self._t_held = out.command.q_des, self.clock()
 
     def _send_held(self) -> None:
         if self._inflight is None and self._held is not None and self.torque_on:
             q, self._held = self._held, None
-            self._exchange(q)
+            self._exchange(q, self._t_held)
 
     def _io_fds(self) -> list[int]:
         port = self.port
@@ -625,6 +634,14 @@ class DynamixelDriver(HandDriver):
             now = self.clock()
             self._offset_sample(pkt.header.t_capture - now, now)
         super()._on_packet(pkt)
+
+    def measured_latency(self) -> dict[str, float]:
+        """As the base driver's, but a goal has no echo on the bus: ``command_s`` is the median delay
+        from ``write()`` until the goals have crossed the wire (held while the line was busy, then the
+        sync write's wire time); the servo acts on a goal as it arrives."""
+        with self._lock:
+            d = float(np.median(self.command_delay_s)) if self.command_delay_s else math.nan
+        return {**super().measured_latency(), "command_s": d}
 
     def stats(self) -> dict:
         s = super().stats()

@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from hardware.dynamixel import control_table as T
 
 Pos = Annotated[float, Field(gt=0.0)]
+NonNegFloat = Annotated[float, Field(ge=0.0)]
 HANDS_DIR = Path(__file__).resolve().parents[1] / "hands"  # the servo maps shipped with qproll
 
 
@@ -38,6 +39,16 @@ class ServoConfig(BaseModel):
     # Must lie inside the hand's hard limits.
     min_rad: float | None = None
     max_rad: float | None = None
+
+
+class MeasuredLatency(BaseModel):
+    """The hand's latency as its driver measured it (``python -m hardware.bench latency``) [s]: what
+    ``plant.latency: measured`` gives a task that names this file."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    command_s: NonNegFloat
+    state_s: NonNegFloat
 
 
 class BusConfig(BaseModel):
@@ -59,6 +70,7 @@ class BusConfig(BaseModel):
     min_voltage_v: Pos = 9.5
     max_voltage_v: Pos = 16.0
     servos: list[ServoConfig]
+    latency: MeasuredLatency | None = None
 
     @model_validator(mode="after")
     def _check(self) -> BusConfig:

@@ -72,7 +72,7 @@ def make_plant(task: TaskConfig) -> Plant:
     """The plant ``plant.kind`` asks for: :func:`make_sim_plant`, or ``hardware.driver.HandDriver`` on the
     ``plant.hardware`` section. Both are imported here, so qproll itself depends on neither."""
     if task.plant.kind == "sim":
-        lat = task.plant.latency
+        lat = task.plant.hand_latency(task._base_dir)
         if lat.command_s or lat.state_s:
             LatentPlant = import_backend("sim.latency", "LatentPlant", "the simulated plant's latency")
             return LatentPlant(make_sim_plant(task), lat.command_s, lat.state_s, task.plant.sim.timestep_s)

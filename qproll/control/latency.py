@@ -33,7 +33,7 @@ class JointPredictor:
 
     @classmethod
     def for_task(cls, task: object) -> JointPredictor:
-        lat = task.plant.latency  # type: ignore[attr-defined]
+        lat = task.plant.hand_latency(task._base_dir)  # type: ignore[attr-defined]
         return cls(lat.command_s, lat.state_s)
 
     def __call__(self, obs: Observation, q_last_sent: np.ndarray) -> Observation:

@@ -539,7 +539,9 @@ class LatencyConfig(Strict):
     """The hand's latency: a command takes effect ``command_s`` after it is written, a joint reading is
     ``state_s`` old when it arrives. The simulated plant models it (``sim.latency.LatentPlant``) and the
     controller predicts the joints over it (``qproll.control.latency``); 0 and 0: neither does anything.
-    docs/hardware.md gives the values the hand driver measures."""
+    ``plant.latency: measured`` takes both from the hardware file the task names
+    (``plant.hardware.servo_map``), where ``python -m hardware.bench latency`` writes what the hand's
+    driver measured (:meth:`PlantConfig.hand_latency`)."""
 
     command_s: NonNegativeFloat = 0.0
     state_s: NonNegativeFloat = 0.0
@@ -552,8 +554,27 @@ class PlantConfig(Strict):
     kind: Literal["sim", "hardware"] = "sim"
     seed: int = 0
     sim: SimConfig = Field(default_factory=SimConfig)
-    latency: LatencyConfig = Field(default_factory=LatencyConfig)
+    latency: LatencyConfig | Literal["measured"] = Field(default_factory=LatencyConfig)
     hardware: dict[str, Any] = Field(default_factory=dict)
+
+    def hand_latency(self, base_dir: Path) -> LatencyConfig:
+        """The latency the simulated plant models and the controller predicts over: ``latency`` as
+        given, or with ``measured`` the ``latency`` recorded in the hardware file
+        ``plant.hardware.servo_map`` (relative to ``base_dir``, the task file's folder)."""
+        if self.latency != "measured":
+            return self.latency
+        name = self.hardware.get("servo_map")
+        if name is None:
+            raise QprollError("plant.latency: measured needs plant.hardware.servo_map (the hardware file)")
+        import yaml
+
+        path = (base_dir / name).resolve()
+        doc = yaml.safe_load(path.read_text()) or {}
+        if "latency" not in doc:
+            raise QprollError(
+                f"plant.latency: measured, but {path} records no latency (python -m hardware.bench latency)"
+            )
+        return LatencyConfig.model_validate(doc["latency"])
 
     @property
     def real_time(self) -> bool:
