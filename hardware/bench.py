@@ -212,7 +212,7 @@ def _latency_main(a: list[str]) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m hardware.bench [N_TICKS] [RT_PRIORITY]`` prints :func:`run_benchmark` as JSON;
+    """``python -m hardware.bench [timing] [N_TICKS] [RT_PRIORITY]`` prints :func:`run_benchmark` as JSON;
     ``python -m hardware.bench latency TASK.yaml [N_TICKS] [--write]`` measures the hand's latency."""
     import json
     import sys
@@ -223,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a and a[0] == "latency":
         return _latency_main(a[1:])
+    if a and a[0] == "timing":
+        a = a[1:]
     n = int(a[0]) if a else 10_000
     rt = int(a[1]) if len(a) > 1 else None
     print(json.dumps(run_benchmark(n_ticks=n, realtime_priority=rt), indent=2))
