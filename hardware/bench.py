@@ -199,6 +199,8 @@ def _latency_main(a: list[str]) -> int:
     write = "--write" in a
     a = [x for x in a if x != "--write"]
     task = load_task(a[0])
+    if write and task.plant.hardware.get("servo_map") is None:
+        raise SystemExit("--write needs the hardware file the task names (plant.hardware.servo_map)")
     lat = measure_latency(task, int(a[1]) if len(a) > 1 else 2500)
     print(json.dumps({**lat, "load_average_1_5_15": list(os.getloadavg())}))
     if write:
