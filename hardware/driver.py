@@ -31,6 +31,7 @@ import json
 import logging
 import math
 import os
+import select
 import sys
 import threading
 import time
@@ -121,6 +122,7 @@ class HandDriver:
         self.interventions: list[Intervention] = []  # changes only; every one is in command_log
         self._last_noted: dict[str, tuple[str, float]] = {}
         self.rtt_s: deque[float] = deque(maxlen=200_000)
+        self.state_age_s: deque[float] = deque(maxlen=200_000)  # the joint reading's age at each read()
         self._pending_rtt: dict[int, float] = {}
         self.step_lateness_s: deque[float] = deque(maxlen=200_000)
         self.deadline_misses = 0
@@ -310,6 +312,8 @@ class HandDriver:
             sup = self._sup()
             now = self._hand_now()
             j = self._joints
+            if self._phase == "active" and math.isfinite(j.t_capture):
+                self.state_age_s.append(now - j.t_capture)
             joints = JointReading(
                 j.t_capture, j.seq, j.q.copy(), j.dq.copy(), now - j.t_capture > self.cfg.stale_limit_joints_s
             )
@@ -463,6 +467,16 @@ class HandDriver:
                 "command_log_rows": len(self.command_log),
                 "command_log_dropped": self.command_log_dropped,
             }
+
+    def measured_latency(self) -> dict[str, float]:
+        """The hand's latency as this driver has seen it, in the terms of the task's ``plant.latency``
+        [s]: ``state_s`` the median age of the joint reading at ``read()``; ``command_s`` the median round
+        trip command → the first joint state that echoes it, less that age (the rest of the trip is the
+        command's way to the hand and its taking effect there)."""
+        with self._lock:
+            age = float(np.median(self.state_age_s)) if self.state_age_s else math.nan
+            rtt = float(np.median(self.rtt_s)) if self.rtt_s else math.nan
+        return {"command_s": max(0.0, rtt - age), "state_s": age}
 
     def command_log_arrays(self) -> dict[str, np.ndarray]:
         """The command log as arrays (NaN where a substitute had no desired command), e.g. for ``np.savez``."""
@@ -692,13 +706,17 @@ class HandDriver:
         while not self._stop_io.is_set():
             period = self.cfg.period_s
             now = self.clock()
+            extra = self._io_fds()
             try:
-                readable = ep.wait_readable(min(next_tick - now, period))
+                ready = select.select([ep.sock, *extra], [], [], max(0.0, min(next_tick - now, period)))[0]
             except (OSError, ValueError):
                 return  # socket closed under us during shutdown
-            if readable:
+            if ep.sock in ready:
                 with self._cv:
                     self._receive()
+            if any(fd in ready for fd in extra):
+                with self._lock:
+                    self._io_ready()
             now = self.clock()
             if now >= next_tick:
                 next_tick += period
@@ -715,6 +733,14 @@ class HandDriver:
                         # backstop if this keeps failing.
                         self.io_errors += 1
                         log.exception("driver I/O tick failed (%d so far)", self.io_errors)
+
+    def _io_fds(self) -> list[int]:
+        """File descriptors besides the hand's socket that the I/O thread wakes on (a bus backend's port
+        while replies are awaited); read without the lock, so a change is seen within a period."""
+        return []
+
+    def _io_ready(self) -> None:
+        """One of :meth:`_io_fds` is readable (the lock held)."""
 
     def _periodic(self) -> None:
         """Once per command period, the lock held: the readings' ages into the stale policy, and the
