@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from qproll.control.finite import all_finite
 from qproll.control.kinematics import HandKinematics
 from qproll.control.latency import JointPredictor
 from qproll.control.plant import Command, CommandMode, Observation
@@ -382,7 +383,7 @@ class QPController(_ControllerBase):
         res, solved_qp = self._solve(tick, info)
         info.phases_s["solve"] = time.perf_counter() - t_asm
         x = res.x
-        solved = res.status is QPStatus.OPTIMAL and math.isfinite(x.sum())
+        solved = res.status is QPStatus.OPTIMAL and all_finite(x)
         if not solved:
             info.status = QPStatus.SAFE_HOLD  # recorded as what the tick did
         if self._recorder is not None:
@@ -476,10 +477,9 @@ class FeedforwardController(_ControllerBase):
         prob, P = self.problem, self.problem.P
         dtheta = None
         if prob.compiled:
-            prob.assembler(P, prob.hard)  # the condensation map's object rows and V_o*
-            prob.V_des[:] = prob.assembler.V_des
+            prob.assembler(P, prob.hard)  # the condensation map's object rows and V_o* (into prob.V_des)
             Z = P.Mmap[self.sizes.zeta]
-            if np.isfinite(Z).all():
+            if all_finite(Z):
                 zeta = self._S_pinv @ prob.V_des - P.m0[self.sizes.zeta]
                 dtheta = np.linalg.pinv(Z) @ zeta
         if dtheta is None:
@@ -491,7 +491,7 @@ class FeedforwardController(_ControllerBase):
                 return self._hold(obs, [f"feedforward failed: {e}"], t_start, info)
         info.V_o_des = prob.V_des.copy()
         info.phases_s["solve"] = time.perf_counter() - t_start
-        if not np.all(np.isfinite(dtheta)):
+        if not all_finite(dtheta):
             return self._hold(obs, ["feedforward returned non-finite joint rates"], t_start, info)
         self._V_pred[:] = prob.V_des  # the object's motion for the anchor (open loop: as commanded)
         return self._command(obs, dtheta, info, t_start)

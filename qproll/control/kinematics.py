@@ -20,7 +20,6 @@ MJCF caveat: Pinocchio reads only the first body under ``<worldbody>``; the hand
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -28,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from qproll._codegen_cache import bind_buffer
+from qproll.control.finite import all_finite
 from qproll.control.kinematics_sx import compiled_kinematics
 from qproll.mechanics.errors import InvalidInputError, require_pose, require_shape
 
@@ -195,7 +195,7 @@ class HandKinematics:
 
     def update(self, q: np.ndarray) -> None:
         """Forward kinematics and anchor Jacobians at joint positions ``q`` (caller's joint order)."""
-        if q.shape != (self.nq,) or not math.isfinite(q.sum()):
+        if q.shape != (self.nq,) or not all_finite(q):
             require_shape(q, (self.nq,), "joint positions q")
         if self._compiled is not None:
             self.q[:] = q

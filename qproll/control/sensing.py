@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from qproll.control.finite import all_finite
 from qproll.control.kinematics import HandKinematics
 from qproll.control.plant import Observation
 from qproll.mechanics.errors import InvalidInputError
@@ -160,7 +161,7 @@ class GraspSensing:
             return False
         # NaN fails every comparison below, so each test also rejects non-finite entries
         F = r.F_con_a
-        if not (F @ F < MAX_SANE_WRENCH**2 and math.isfinite(r.T_af.sum())):
+        if not (F @ F < MAX_SANE_WRENCH**2 and all_finite(r.T_af)):
             return False
         return abs(float(r.nu_f @ r.nu_f) - 1.0) < 1e-3
 
@@ -171,7 +172,7 @@ class GraspSensing:
         if obs.hold_reason:
             out.hold_reasons.append(f"plant asks to hold: {obs.hold_reason}")
         j = obs.joints
-        if j.stale or j.q.shape != (self.kin.nq,) or not math.isfinite(j.q.sum()):
+        if j.stale or j.q.shape != (self.kin.nq,) or not all_finite(j.q):
             out.hold_reasons.append("joint reading stale or invalid")
             return out
         if len(obs.tactile) != self.n:
@@ -198,7 +199,7 @@ class GraspSensing:
             else:
                 out.notes.append(f"finger {name}: {why}, using the frame of {age * 1e3:.0f} ms ago")
         o = obs.object
-        if o.valid and not o.stale and math.isfinite(o.T_wo.sum()):
+        if o.valid and not o.stale and all_finite(o.T_wo):
             self.T_wo[:] = o.T_wo
             self._t_pose = o.t_capture
         elif self._t_pose == -math.inf:

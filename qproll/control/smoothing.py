@@ -78,10 +78,12 @@ class CommandSmoother:
         """
         self.interventions.clear()
         # On Python floats: ruckig takes and returns lists, and for a handful of joints a list
-        # comprehension costs a fraction of the numpy calls (np.clip alone ~6 µs). min/max clamp ±inf
-        # to the limits and pass NaN on, as np.clip does.
+        # comprehension of comparisons costs a fraction of the numpy calls (np.clip alone ~6 µs, and
+        # min/max calls per joint ~8 µs for nine). ±inf are clamped to the limits and NaN, which fails
+        # both comparisons, passes on, as np.clip does.
         target = [
-            min(max(x, lo), hi) for x, lo, hi in zip(dq_target.tolist(), self._v_lo, self._v_hi, strict=True)
+            lo if x < lo else hi if x > hi else x
+            for x, lo, hi in zip(dq_target.tolist(), self._v_lo, self._v_hi, strict=True)
         ]
         if not math.isfinite(sum(target)):
             self.interventions.append("non-finite rate target: holding")
@@ -100,12 +102,15 @@ class CommandSmoother:
             np.clip(self.q, self.q_min, self.q_max, out=self.q)
             self._write_state()
             return False
-        q = self._out.new_position
+        out = self._out
+        q = out.new_position
         self.q[:] = q
-        self.dq[:] = self._out.new_velocity
-        self.ddq[:] = self._out.new_acceleration
+        self.dq[:] = out.new_velocity
+        self.ddq[:] = out.new_acceleration
         hit = [
-            k for k, (x, lo, hi) in enumerate(zip(q, self._q_lo, self._q_hi, strict=True)) if x < lo or x > hi
+            k
+            for k, x, lo, hi in zip(range(self.n), q, self._q_lo, self._q_hi, strict=True)
+            if x < lo or x > hi
         ]
         if hit:
             self.interventions.append(f"position limit clamp on joints {hit}")

@@ -28,12 +28,20 @@ from qproll.task.schema import MotionConfig
 __all__ = ["DesiredMotion", "WrenchGoal", "min_jerk"]
 
 
+# the series coefficients of f1, f2, f3 side by side, highest power first (one Horner loop for all three)
+_F123 = tuple(zip(lie.SERIES["f1"], lie.SERIES["f2"], lie.SERIES["f3"], strict=True))
+
+
 def _exp_coefficients(x: float) -> tuple[float, float, float]:
     """sin x/x, (1 − cos x)/x², (x − sin x)/x³ (:data:`qproll.mechanics.lie.SERIES`, series below its one
-    switch point)."""
+    switch point). Below it the three Horner sums of :func:`qproll.mechanics.lie.series` run in one loop:
+    the same operations in the same order, a third of the interpreter's overhead."""
     if x < lie.SERIES_BELOW:
         x2 = x * x
-        return lie.series("f1", x2), lie.series("f2", x2), lie.series("f3", x2)
+        a = b = c = 0.0
+        for c1, c2, c3 in _F123:
+            a, b, c = a * x2 + c1, b * x2 + c2, c * x2 + c3
+        return a, b, c
     return lie.closed_form("f1", x), lie.closed_form("f2", x), lie.closed_form("f3", x)
 
 
@@ -56,12 +64,14 @@ class _Screw:
         self._k2v = (self.K2 @ v).tolist()
 
     def exp(self, s: float, out: np.ndarray) -> np.ndarray:
-        """exp([ξ] s) written into the 4×4 ``out`` (its last row must be (0, 0, 0, 1)) and returned."""
+        """exp([ξ] s) written into the 4×4 C-contiguous ``out`` (its last row must be (0, 0, 0, 1)) and
+        returned."""
         a, b, c = _exp_coefficients(abs(s) * self.theta)
         sa, s2b, s3c = s * a, s * s * b, s * s * s * c
         k, k2, v, kv, k2v = self._k, self._k2, self._v, self._kv, self._k2v
-        # R = I + s a [ω] + s² b [ω]², p = s v + s² b [ω]v + s³ c [ω]²v
-        out[:3].flat = (
+        # R = I + s a [ω] + s² b [ω]², p = s v + s² b [ω]v + s³ c [ω]²v; the first three rows are the
+        # first twelve entries (a slice of the flat view costs half of ``out[:3].flat``)
+        out.reshape(-1)[:12] = (
             1.0 + sa * k[0] + s2b * k2[0],
             sa * k[1] + s2b * k2[1],
             sa * k[2] + s2b * k2[2],

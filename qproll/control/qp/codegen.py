@@ -6,7 +6,8 @@ The one input is the parameter vector ``P.flat`` (its raw and task fields; the p
 computed inside); the task's constant fields (:data:`CONSTANT_FIELDS`) are built in and keyed. The outputs are written straight into the hard QP's arrays and the condensation map:
 
     H (n_q×n_q), g, Cᵀ (n_q×m, i.e. C row-major), l, u, the object rows (ζ, λ̇) of Mmap and m₀, L (6×6), V_o*,
-    lb, ub (joint bounds I3) and the number of joints whose acceleration band gave way
+    lb, ub (joint bounds I3), the number of joints whose acceleration band gave way, and the sum of the
+    entries of H, g and L (finite iff all of them are: the caller's finiteness test)
 
 The artefact is built on first use in the project's compiled-code cache (:mod:`qproll._codegen_cache`:
 ``$QPROLL_CACHE/codegen``, default ``~/.cache/qproll/codegen``), keyed by the problem structure, the
@@ -17,6 +18,7 @@ Without a C compiler, :func:`make_assembler` returns None and says so; the numpy
 from __future__ import annotations
 
 import hashlib
+import math
 import sys
 from pathlib import Path
 
@@ -82,12 +84,15 @@ def build_function(problem) -> ca.Function:
         np.array([conflicts], dtype=object),
     ]
     sx = [ca.densify(physics_sx.to_sx_matrix(o[:, None] if o.ndim == 1 else o)) for o in outs]
+    # the sum of every entry of H, g and L: non-finite iff one of them is (a singular or non-finite
+    # physics solve shows in L and, through M, in H and g), so one number tells the caller
+    sx.append(sum(ca.sum1(ca.vec(m)) for m in (sx[0], sx[1], sx[7])))
     return ca.Function(
         "qproll_assembly",
         [sym],
         sx,
         ["p"],
-        ["H", "g", "Ct", "l", "u", "Mt", "m0", "L", "V_des", "lb", "ub", "conflicts"],
+        ["H", "g", "Ct", "l", "u", "Mt", "m0", "L", "V_des", "lb", "ub", "conflicts", "check"],
     )
 
 
@@ -127,12 +132,13 @@ class CompiledAssembler:
         hard: QPData = problem.hard
         P: Params = problem.P
         self._L = np.zeros((6, 6))
-        self.V_des = np.zeros(6)
+        self.V_des = problem.V_des  # V_o* straight into the problem's
         self.conflicts = np.zeros(1)
+        self.check = np.zeros(1)
         # C and Mmap are row-major, which is the column-major layout of their transposes
         obj = _object_rows(problem.sizes)
         self._outs = [hard.H, hard.g, hard.C, hard.l, hard.u, P.Mmap[obj], P.m0[obj], self._L, self.V_des]
-        self._outs += [hard.lb, hard.ub, self.conflicts]
+        self._outs += [hard.lb, hard.ub, self.conflicts, self.check]
         self._buf, self._eval = self.fn.buffer()
         self._buf.set_arg(0, memoryview(P.flat))
         for j, a in enumerate(self._outs):
@@ -143,6 +149,11 @@ class CompiledAssembler:
     def L(self) -> np.ndarray:
         """The condensed object matrix L of the last call (see :mod:`qproll.control.qp.physics_sx`)."""
         return self._L
+
+    @property
+    def finite(self) -> bool:
+        """Whether H, g and L of the last call are finite (one output of the generated code)."""
+        return math.isfinite(self.check[0])
 
     def __call__(self, P: Params, qp: QPData) -> None:
         self._eval()

@@ -262,13 +262,11 @@ class QPProblem:
         self._ticks += 1
         note = ""
         if self.compiled and self.formulation == "condensed":
-            hard = self.assemble(None, q, dq_prev)
-            self.V_des[:] = self.assembler.V_des
-            L = self.assembler.L
+            hard = self.assemble(None, q, dq_prev)  # V_o* goes to self.V_des
             # a singular or non-finite physics solve shows in L and, through M, in H and g
-            ok = math.isfinite(L.sum() + hard.H.sum() + hard.g.sum())
+            ok = self.assembler.finite
             if ok and (self._ticks - 1) % SIGMA_EVERY == 0:
-                sv = np.linalg.svd(L, compute_uv=False)
+                sv = np.linalg.svd(self.assembler.L, compute_uv=False)
                 self._sigma = float(sv[-1])
                 self._near_singular = bool(sv[-1] < NEAR_SINGULAR_REL * sv[0])
             if ok and not self._near_singular:

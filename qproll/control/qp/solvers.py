@@ -12,12 +12,12 @@ A backend never raises for a failed solve: exceptions and non-finite solutions b
 
 from __future__ import annotations
 
-import math
 import time
 from abc import ABC, abstractmethod
 
 import numpy as np
 
+from qproll.control.finite import all_finite
 from qproll.control.qp.data import QPData, QPStatus, SolveResult
 
 __all__ = [
@@ -69,8 +69,8 @@ class SolverBackend(ABC):
                 np.full(qp.n, np.nan), QPStatus.SOLVER_ERROR, time.perf_counter() - t0, 0, repr(e)
             )
         dt = time.perf_counter() - t0
-        # one reduction: a NaN or ±inf entry makes the sum non-finite
-        if status is QPStatus.OPTIMAL and not math.isfinite(x.sum()):
+        # a NaN or ±inf entry is not a solution
+        if status is QPStatus.OPTIMAL and not all_finite(x):
             status, msg = QPStatus.SOLVER_ERROR, "non-finite solution"
         if status is QPStatus.OPTIMAL:
             self._x_prev = x
