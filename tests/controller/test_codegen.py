@@ -126,3 +126,24 @@ def test_no_compiler_falls_back_to_numpy_and_says_so(cylinder_start, monkeypatch
     assert c.last_info.status.value == "optimal"
     with pytest.raises(RuntimeError, match="no C compiler"):
         QPController(task, HandKinematics.from_task(task, joint_names=names), assembly="compiled")
+
+
+def test_compiled_finiteness_output_sees_a_non_finite_grasp(compiled_controller, cylinder_start, rng):
+    """The assembly's one finiteness number is finite on a usable state and non-finite as soon as a raw
+    field is (here a fingertip pose written behind sensing's back), where H, g or L are non-finite too."""
+    c = compiled_controller
+    _, _, obs0 = cylinder_start
+    prob = c.problem
+    assert c.sensing.update(_random_observation(obs0, rng)).ok
+    set_reference(c, c.t0)
+    prob.assemble(None, c.kin.q, c.dq_cmd)
+    arrays = lambda: (prob.hard.H, prob.hard.g, prob.assembler.L)  # noqa: E731
+    assert prob.assembler.finite and all(np.isfinite(a).all() for a in arrays())
+    kept = prob.P.T_af[1, 0, 3]
+    try:
+        prob.P.T_af[1, 0, 3] = np.nan
+        prob.assemble(None, c.kin.q, c.dq_cmd)
+        assert not prob.assembler.finite
+        assert not all(np.isfinite(a).all() for a in arrays())
+    finally:
+        prob.P.T_af[1, 0, 3] = kept

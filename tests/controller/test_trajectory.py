@@ -80,3 +80,13 @@ def test_wrench_goal_ramps_to_the_target():
     down = WrenchGoal(target_n=-1.0, rate_n_per_s=2.0, f_start_n=1.0)
     assert down.sample(0.5) == pytest.approx((0.0, -2.0))
     assert WrenchGoal(3.0, 0.0).sample(0.0) == (3.0, 0.0)
+
+
+def test_screw_coefficients_are_the_mechanics_series_and_closed_forms():
+    """The desired pose's f1, f2, f3 (one Horner loop below the switch point) are bit-for-bit those of
+    qproll.mechanics.lie, on both sides of the switch."""
+    from qproll.control.trajectory import _exp_coefficients
+
+    for x in np.concatenate([np.linspace(0.0, 3.0, 301), [lie.SERIES_BELOW * (1 - 1e-12), 1e-9]]):
+        expect = tuple(lie._coef(name, float(x)) for name in ("f1", "f2", "f3"))
+        assert _exp_coefficients(float(x)) == expect, x
