@@ -147,3 +147,25 @@ def test_compiled_finiteness_output_sees_a_non_finite_grasp(compiled_controller,
         assert not all(np.isfinite(a).all() for a in arrays())
     finally:
         prob.P.T_af[1, 0, 3] = kept
+
+
+def test_compiled_path_sigma_min_is_that_of_the_condensed_object_matrix(
+    compiled_controller, cylinder_start, rng
+):
+    """σ_min reported on the compiled path is the smallest singular value of L (numpy's SVD as the
+    reference), evaluated at the first tick after a reset and every SIGMA_EVERY ticks."""
+    from qproll.control.qp.problem import SIGMA_EVERY
+
+    c = compiled_controller
+    _, _, obs0 = cylinder_start
+    prob = c.problem
+    prob.reset()
+    for k in range(SIGMA_EVERY + 1):
+        assert c.sensing.update(_random_observation(obs0, rng)).ok
+        set_reference(c, c.t0)
+        tick = prob.assemble_tick(c.kin.q, c.dq_cmd, lambda: pytest.fail("left the compiled path"))
+        if k % SIGMA_EVERY == 0:
+            expect = np.linalg.svd(prob.assembler.L, compute_uv=False)[-1]
+            assert expect > 0.0 and abs(tick.sigma_min - expect) <= 1e-12 * expect, k
+            evaluated = tick.sigma_min
+        assert tick.sigma_min == evaluated and tick.formulation == "condensed"

@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import lapack
 
 from qproll.control.qp import assembly
 from qproll.control.qp.data import Layout, QPData
@@ -266,9 +267,11 @@ class QPProblem:
             # a singular or non-finite physics solve shows in L and, through M, in H and g
             ok = self.assembler.finite
             if ok and (self._ticks - 1) % SIGMA_EVERY == 0:
-                sv = np.linalg.svd(self.assembler.L, compute_uv=False)
+                # LAPACK's SVD called directly: the same routine numpy's svd calls, at half its cost
+                _, sv, _, info = lapack.dgesdd(self.assembler.L, compute_uv=0)
                 self._sigma = float(sv[-1])
-                self._near_singular = bool(sv[-1] < NEAR_SINGULAR_REL * sv[0])
+                # an SVD that did not converge (info > 0) is not trusted: the reference path decides
+                self._near_singular = info != 0 or bool(sv[-1] < NEAR_SINGULAR_REL * sv[0])
             if ok and not self._near_singular:
                 return TickQP(hard, "condensed", self._sigma)
             note = "near-singular grasp: reference mechanics and the full QP"
