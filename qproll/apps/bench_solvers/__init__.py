@@ -7,7 +7,8 @@
 * :mod:`.backends` — solver paths (direct APIs, qpsolvers, casadi conic) in modes cold/warm/fixed;
 * :mod:`.runner`, :mod:`.stats`, :mod:`.report` — timing and judging, aggregates, results.csv/report.md;
 * :mod:`.cli` — :func:`main`, the ``qproll bench solvers`` command; :mod:`.record` — regenerating the
-  shipped sets; :mod:`.profile` — one controller tick split by phase.
+  shipped sets; :mod:`.profile` — one controller tick split by phase; :mod:`.instructions` — its
+  instruction count under callgrind.
 """
 
 from __future__ import annotations
