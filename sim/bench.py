@@ -320,14 +320,16 @@ def plant_phases(task: TaskConfig, seconds: float = 4.0) -> dict:
     plant, targets, dq, tick = run.plant, run.targets, run.dq, run.tick
     clock = time.perf_counter
     frames: list[float] = []
-    sample = plant._sample_sensors
+    # the frames' Python: the captures handed to the sensors (plugin captures) or taken from Python
+    hook = "_collect" if plant.capture_mode == "plugin" else "_sample_sensors"
+    sample = getattr(plant, hook)
 
     def timed_sample() -> None:
         t0 = clock()
         sample()
         frames.append(clock() - t0)
 
-    plant._sample_sensors = timed_sample
+    setattr(plant, hook, timed_sample)
     m, d = plant.model, plant.data
     start = run._start
     mujoco.mj_getState(m, d, start, run._spec)
@@ -345,7 +347,7 @@ def plant_phases(task: TaskConfig, seconds: float = 4.0) -> dict:
         t3 = clock()
         w[k], st[k], r[k] = t1 - t0, t2 - t1, t3 - t2
     bare, _ = run._replay(start, warm, 0, n)
-    del plant._sample_sensors
+    delattr(plant, hook)
     f = sum(frames) / n
     us = 1e6
     return {

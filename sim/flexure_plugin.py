@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import os
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
@@ -30,8 +31,11 @@ import numpy as np
 from qproll._codegen_cache import compile_or_reason
 
 __all__ = [
+    "CAPTURE_RING",
     "PLUGIN_NAME",
+    "CaptureState",
     "attach_flexure_plugin",
+    "capture_state",
     "load_flexure_plugin",
     "plugin_state",
     "set_flexure_parameters",
@@ -41,6 +45,10 @@ PLUGIN_NAME = "qproll.flexure"
 # Body user data of a fingertip: K (36, column-major) then the object body id (sim/native/flexure_plugin.c).
 _NUSER = 37
 _LAW_NAME = "qproll_flexure_law"
+# The sensor captures in the plugin state (sim/native/flexure_plugin.c): ring slots per sensor, and the
+# sizes of a clock, a tactile slot and a vision slot.
+CAPTURE_RING = 16
+_STATE_PER_TIP, _HEADER, _CLOCK, _TACTILE_SLOT, _VISION_SLOT = 5, 2, 5, 27, 13
 # -O3: the law runs every physics step; no fused multiply-adds, as in the rest of the compiled code
 _CFLAGS = ("-O3", "-ffp-contract=off", "-fPIC", "-shared")
 
@@ -124,9 +132,49 @@ def plugin_state(
     adr, num = int(model.plugin_stateadr[inst]), int(model.plugin_statenum[inst])
     tips = np.flatnonzero(model.body_plugin == inst)  # state slots are in body-id order
     n = len(tip_body)
-    if num != 5 * n or len(tips) != n:
+    if num != _state_size(n) or len(tips) != n:
         raise ValueError(f"the flexure plugin holds {num} state slots for {n} fingertips")
     if not np.array_equal(tips, np.asarray(tip_body)):
         raise ValueError("fingertip bodies must be numbered in finger order")
     st = data.plugin_state[adr : adr + num]
-    return st[:n], st[n : 2 * n], st[2 * n :].reshape(n, 3)
+    return st[:n], st[n : 2 * n], st[2 * n : 5 * n].reshape(n, 3)
+
+
+def _state_size(n: int) -> int:
+    return _STATE_PER_TIP * n + _HEADER + _CLOCK * (n + 1) + CAPTURE_RING * (_TACTILE_SLOT * n + _VISION_SLOT)
+
+
+@dataclass(frozen=True)
+class CaptureState:
+    """Views into the plugin's sensor captures (sim/native/flexure_plugin.c), n fingertips.
+
+    Attributes:
+        header: (2,) captures enabled (0/1), captures made in total.
+        clocks: (n + 1, 5) per sensor (the tactile sensors in finger order, then vision): period [s],
+            phase [s], grid index k, next due time [s], captures made.
+        tactile: (n, CAPTURE_RING, 27) per slot: capture time [s], X = log(T_f0f) (ω, v) [rad, m],
+            T_f0f (4×4, row-major), ν_f (3), contact (0/1).
+        vision: (CAPTURE_RING, 13) per slot: capture time [s], the object's xpos (3) and xmat (9).
+    """
+
+    header: np.ndarray
+    clocks: np.ndarray
+    tactile: np.ndarray
+    vision: np.ndarray
+
+
+def capture_state(model: mujoco.MjModel, data: mujoco.MjData, tip_body: np.ndarray) -> CaptureState:
+    """Views into ``data.plugin_state`` of the plugin's sensor captures (:class:`CaptureState`)."""
+    plugin_state(model, data, tip_body)  # checks the layout
+    inst = int(model.body_plugin[tip_body[0]])
+    n = len(tip_body)
+    adr = int(model.plugin_stateadr[inst]) + _STATE_PER_TIP * n
+    st = data.plugin_state[adr : adr + _state_size(n) - _STATE_PER_TIP * n]
+    a = _HEADER + _CLOCK * (n + 1)
+    b = a + CAPTURE_RING * _TACTILE_SLOT * n
+    return CaptureState(
+        st[:_HEADER],
+        st[_HEADER:a].reshape(n + 1, _CLOCK),
+        st[a:b].reshape(n, CAPTURE_RING, _TACTILE_SLOT),
+        st[b:].reshape(CAPTURE_RING, _VISION_SLOT),
+    )

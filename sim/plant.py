@@ -1,9 +1,11 @@
 """SimPlant: the MuJoCo plant behind :class:`qproll.control.plant.Plant`.
 
-Per physics step: one ``mj_step`` with the flexure law and the slip integral inside it (the engine
-plugin of :mod:`sim.flexure_plugin`), so ``step`` hands MuJoCo all the physics steps up to the next
-sensor frame in one call; at a frame, the true tactile state goes to the sensor models
-(:mod:`sim.sensors`). Without a C compiler the plant falls back to a Python loop that applies the law
+Per physics step: one ``mj_step`` with the flexure law, the slip integral and the sensor captures inside
+it (the engine plugin of :mod:`sim.flexure_plugin`): at a sensor's frame time the plugin copies the true
+state into the sensor's ring slot, so ``step`` hands MuJoCo all the physics steps of a control tick in one
+call, and the captures made meanwhile go to the sensor models (:mod:`sim.sensors`, which draw the noise)
+after it. With ``capture="python"`` the plant instead stops MuJoCo at every frame time and captures from
+Python (the reference the plugin's captures are tested against, bit for bit). Without a C compiler the plant falls back to a Python loop that applies the law
 after each ``mj_step`` (:mod:`sim.flexure`, into ``qfrc_applied`` for the next step) and integrates the
 slip; the physics is the same. Contact data (points, normals, forces) come from the step's collision
 pass, i.e. from the state at the start of the step (one physics step, 1 ms, behind the poses).
@@ -29,7 +31,7 @@ from qproll.control.plant import Command, CommandMode, Observation
 from qproll.task.schema import TaskConfig
 from sim.build import build_model
 from sim.flexure import make_flexure_backend
-from sim.flexure_plugin import load_flexure_plugin, plugin_state
+from sim.flexure_plugin import CAPTURE_RING, capture_state, load_flexure_plugin, plugin_state
 from sim.grasp_init import place_grasp
 from sim.sensors import SensorSuite
 from sim.servo import ServoCommand
@@ -102,6 +104,9 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
+_F8 = np.dtype(np.float64)
+_HOLD = CommandMode.HOLD
+_EYE4 = np.eye(4)
 _TRUTH_CFLAGS = ("-O3", "-ffp-contract=off", "-fPIC", "-shared")
 # what mj_forward reads: the scratch data for truth() gets this part of the current state
 _TRUTH_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -160,6 +165,9 @@ class SimPlant:
             tactile and vision readings stay invalid and stale) — for benchmarking the plant alone.
         track_slip: integrate the slip measure every physics step on the Python path (a contact scan per
             step); the plugin always integrates it.
+        capture: where the sensors' true state is captured at their frame times: ``"auto"`` (in the
+            plugin when it is used), ``"plugin"`` or ``"python"`` (MuJoCo stopped at each frame time, the
+            reference). ``capture_mode`` says which is used.
     """
 
     def __init__(
@@ -169,7 +177,10 @@ class SimPlant:
         flexure_backend: str = "auto",
         sensors: bool = True,
         track_slip: bool = True,
+        capture: str = "auto",
     ):
+        if capture not in ("auto", "plugin", "python"):
+            raise ValueError(f"capture must be 'auto', 'plugin' or 'python', got {capture!r}")
         self.task = task
         self._plugin = False
         if flexure_backend in ("auto", "plugin"):
@@ -185,6 +196,11 @@ class SimPlant:
         self.model, self.index = build_model(task, flexure_plugin=self._plugin)
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)
+        if capture == "plugin" and not self._plugin:
+            raise RuntimeError("plugin captures need the flexure plugin")
+        self.capture_mode = "plugin" if self._plugin and capture != "python" else "python"
+        # MuJoCo's arrays as views made once (each attribute access makes a new view)
+        self._qpos, self._qvel = self.data.qpos, self.data.qvel
         idx = self.index
         self._seed = task.plant.seed if seed is None else seed
         self._use_sensors = sensors
@@ -228,6 +244,7 @@ class SimPlant:
         # on the Python path, filled by a contact-list scan per frame.
         if self._plugin:
             self._slip_state, self._in_contact, self._nu_f = plugin_state(self.model, self.data, idx.tip_body)
+            self._cap = capture_state(self.model, self.data, idx.tip_body)
         else:
             self._nu_f = np.zeros((n, 3))
             self._nu_f[:, 2] = 1.0
@@ -320,30 +337,47 @@ class SimPlant:
         self.sensors = SensorSuite.from_task(self.task, np.random.default_rng(self._seed))
         self.flexure()
         self._sample_sensors()
+        if self.capture_mode == "plugin":
+            self._start_captures()
         self.step(self.task.initial_grasp.settle_s)
         return self.read()
+
+    def _start_captures(self) -> None:
+        """Hand the sensors' frame clocks to the plugin (captures on only with the sensors), and size the
+        stretches of physics steps so that no ring overflows within one ``mj_step`` call."""
+        sensors, cap = self.sensors, self._cap
+        clocks = [s.clock for s in sensors.tactile] + [sensors.vision.clock]
+        for row, c in zip(cap.clocks, clocks, strict=True):
+            row[:] = (c.period_s, c.phase_s, c.k, c.next_due_s, 0.0)
+        cap.header[:] = (1.0 if self._use_sensors else 0.0, 0.0)
+        self._seen = [0] * len(clocks)
+        self._seen_total = 0.0
+        # frames of one sensor in k steps ≤ k·dt·rate + 1, and ≤ k
+        rate_dt = max(self._dt / c.period_s for c in clocks)
+        self._chunk = max(1, int((CAPTURE_RING - 1) / min(1.0, rate_dt)))
 
     def read(self) -> Observation:
         """Encoders now, the newest delivered tactile and vision frames (each with its capture time)."""
         if self.sensors is None:
             raise RuntimeError("SimPlant.read() before reset()")
-        d = self.data
         # the indexed reads are new arrays: the encoders keep them without copying
-        return self.sensors.observe(d.time, d.qpos[self._hand_qadr], d.qvel[self._hand_dadr], owned=True)
+        return self.sensors.observe(
+            self.data.time, self._qpos[self._hand_qadr], self._qvel[self._hand_dadr], owned=True
+        )
 
     def write(self, command: Command) -> Command:
         """Clamp the targets to the joint limits (shrunk by ``position_margin_rad``) and rates to
         ``max_velocity_rad_s``; HOLD holds the last applied position with zero rate. Returns the
         applied command with the interventions listed."""
         q_des, dq_des = command.q_des, command.dq_des
-        if type(q_des) is not np.ndarray or q_des.dtype != np.float64:
+        if type(q_des) is not np.ndarray or q_des.dtype is not _F8:
             q_des = np.asarray(q_des, dtype=float)
-        if type(dq_des) is not np.ndarray or dq_des.dtype != np.float64:
+        if type(dq_des) is not np.ndarray or dq_des.dtype is not _F8:
             dq_des = np.asarray(dq_des, dtype=float)
-        nj = self._q_des.size
-        if q_des.shape != (nj,) or dq_des.shape != (nj,):
+        shape = self._q_des.shape
+        if q_des.shape != shape or dq_des.shape != shape:
             raise ValueError(
-                f"command needs q_des and dq_des of shape ({nj},), got {q_des.shape}, {dq_des.shape}"
+                f"command needs q_des and dq_des of shape {shape}, got {q_des.shape}, {dq_des.shape}"
             )
         servo = self._servo
         cmd = servo.cmd
@@ -351,7 +385,7 @@ class SimPlant:
         cmd[1] = dq_des
         notes: list[str] = list(command.interventions)
         mode = command.mode
-        hold = mode is CommandMode.HOLD
+        hold = mode is _HOLD
         if not hold:
             finite, n_clamped = servo()
             if not finite:
@@ -376,7 +410,7 @@ class SimPlant:
             self._q_des[:] = self._hold_q
             self._dq_des[:] = 0.0
             self._servo.controls(self._des)
-            mode = CommandMode.HOLD
+            mode = _HOLD
         applied = self._des.copy()
         # positional, in Command's field order (half the cost of keywords)
         return Command(command.t, applied[0], applied[1], mode, command.seq, notes)
@@ -384,7 +418,9 @@ class SimPlant:
     def step(self, duration_s: float) -> None:
         """Integrate round(duration/timestep) physics steps (at least one)."""
         n = max(1, round(duration_s / self._dt))
-        if self._plugin:
+        if self.capture_mode == "plugin":
+            self._step_captured(n)
+        elif self._plugin:
             self._step_native(n)
         else:
             self._step_python(n)
@@ -394,8 +430,45 @@ class SimPlant:
         """Accumulated slip per finger since reset [m] (see :class:`SimTruth`)."""
         return np.array(self._slip_state if self._plugin else self._slip)
 
+    def _step_captured(self, n: int) -> None:
+        """n physics steps with the law and the captures inside mj_step: one call (per stretch of at most
+        ``_chunk`` steps), then the captures made go to the sensors."""
+        m, d, chunk, header = self.model, self.data, self._chunk, self._cap.header
+        while n > 0:
+            k = min(n, chunk)
+            mujoco.mj_step(m, d, k)
+            n -= k
+            if header[1] != self._seen_total:
+                self._collect()
+
+    def _collect(self) -> None:
+        """The plugin's new captures to the sensors, each sensor's in capture order (the sensors draw the
+        frames' noise from their own streams, so the order across sensors does not matter)."""
+        cap, sensors, seen = self._cap, self.sensors, self._seen
+        n = len(sensors.tactile)
+        for j, made in enumerate(cap.clocks[:, 4].tolist()):
+            made = int(made)
+            if made - seen[j] > CAPTURE_RING:
+                raise RuntimeError(f"sensor {j}: {made - seen[j]} captures overflowed the plugin's ring")
+            for c in range(seen[j], made):
+                slot = c % CAPTURE_RING
+                if j < n:
+                    s, row = sensors.tactile[j], cap.tactile[j, slot]
+                    T_af = self._T_af0[j] @ row[7:23].reshape(4, 4) if s.needs_pose else None
+                    s.capture(float(row[0]), T_af, row[23:26], bool(row[26]), row[1:7])
+                else:
+                    row = cap.vision[slot]
+                    T = _EYE4.copy()
+                    T[:3, :3] = row[4:13].reshape(3, 3)
+                    T[:3, 3] = row[1:4]
+                    sensors.vision.capture(float(row[0]), T)
+            seen[j] = made
+        self._seen_total = float(cap.header[1])
+        sensors.captured()
+
     def _step_native(self, n: int) -> None:
-        """n physics steps with the law inside mj_step: one call per stretch between sensor frames."""
+        """n physics steps with the law inside mj_step, the captures from Python: one call per stretch
+        between sensor frames."""
         m, d = self.model, self.data
         sensors = self.sensors if self._use_sensors else None
         if sensors is None:

@@ -43,6 +43,7 @@ _TIME_EPS_S = 1e-9
 _DEFAULT_STALE_PERIODS = 3.0
 _NO_FRAME = -1
 _F8 = np.dtype(np.float64)  # inputs of this dtype are copied without conversion (Encoders)
+_NOISE_BLOCK = 64  # encoder reads per noise draw
 
 
 class _FrameClock:
@@ -55,13 +56,13 @@ class _FrameClock:
     def __init__(self, rate_hz: float, phase_s: float = 0.0):
         self.period_s = 1.0 / rate_hz
         self.phase_s = phase_s
-        self._k = 0
+        self.k = 0  # grid index of the next frame
         self.next_due_s = phase_s
 
     def advance(self, t: float) -> None:
         """Move the next due time past ``t`` (skips grid points when the physics step is coarser)."""
-        self._k = max(self._k + 1, math.floor((t - self.phase_s) / self.period_s + _TIME_EPS_S) + 1)
-        self.next_due_s = self.phase_s + self._k * self.period_s - _TIME_EPS_S
+        self.k = max(self.k + 1, math.floor((t - self.phase_s) / self.period_s + _TIME_EPS_S) + 1)
+        self.next_due_s = self.phase_s + self.k * self.period_s - _TIME_EPS_S
 
 
 class _DelayRing:
@@ -293,6 +294,30 @@ class TactileSensor:
         """
         if t < self._clock.next_due_s:
             return
+        self.capture(t, T_af_true, nu_f_true, in_contact, X_true)
+
+    @property
+    def clock(self) -> _FrameClock:
+        """The sensor's frame clock (the plant's engine plugin runs a copy of it in C)."""
+        return self._clock
+
+    @property
+    def needs_pose(self) -> bool:
+        """Whether a frame of known deflection X uses ``T_af_true`` (without noise the true pose passes
+        through; with noise the measurement is formed from X alone)."""
+        return not self.cfg.noise
+
+    def capture(
+        self,
+        t: float,
+        T_af_true: np.ndarray | None,
+        nu_f_true: np.ndarray,
+        in_contact: bool,
+        X_true: np.ndarray | None = None,
+    ) -> None:
+        """Capture a frame at ``t`` [s], which the caller's clock found due (:meth:`sample` without the
+        check: the plant's engine plugin runs the same clock); arguments as in :meth:`sample`.
+        ``T_af_true`` may be None when ``X_true`` is given and :attr:`needs_pose` is false."""
         self._clock.advance(t)
         i = self._ring.push(t)
         known = self._X_known[i] = X_true is not None
@@ -441,6 +466,16 @@ class VisionSensor:
         """Offer the true object pose at ``t`` [s]; a frame is captured only when one is due."""
         if t < self._clock.next_due_s:
             return
+        self.capture(t, T_wo_true)
+
+    @property
+    def clock(self) -> _FrameClock:
+        """The tracker's frame clock (the plant's engine plugin runs a copy of it in C)."""
+        return self._clock
+
+    def capture(self, t: float, T_wo_true: np.ndarray) -> None:
+        """Capture a frame at ``t`` [s], which the caller's clock found due (:meth:`sample` without the
+        check)."""
         self._clock.advance(t)
         i = self._ring.push(t)
         T = np.array(T_wo_true, dtype=float)
@@ -467,6 +502,10 @@ class Encoders:
         self.cfg = cfg
         self._rng = rng
         self._seq = -1
+        # The noise is drawn _NOISE_BLOCK reads at a time: a (k, n) draw gives the numbers of k draws of n
+        # in the same order (tests/sim/test_sensors.py), and one call instead of k saves its overhead.
+        self._block = np.empty((0, 0))
+        self._row = 0
 
     def read(self, t: float, q: np.ndarray, dq: np.ndarray, owned: bool = False) -> JointReading:
         """Joint positions [rad or m] and rates [rad/s or m/s] captured at ``t`` [s]; ``seq`` counts reads.
@@ -478,8 +517,13 @@ class Encoders:
         self._seq += 1
         q_hat = q if owned else _float_copy(q)
         if self.cfg.noise_rad > 0.0:
-            # one call: normal(0, σ) draws the same numbers as σ·standard_normal, bit for bit
-            q_hat += self._rng.normal(0.0, self.cfg.noise_rad, q_hat.shape)
+            row = self._row
+            if row == len(self._block) or self._block.shape[1] != q_hat.size:
+                # normal(0, σ) draws the same numbers as σ·standard_normal, bit for bit
+                self._block = self._rng.normal(0.0, self.cfg.noise_rad, (_NOISE_BLOCK, q_hat.size))
+                row = 0
+            q_hat += self._block[row]
+            self._row = row + 1
         # Field order of qproll.control.plant.JointReading (positional: half the cost of keywords).
         return JointReading(float(t), self._seq, q_hat, dq if owned else _float_copy(dq))
 
@@ -561,6 +605,11 @@ class SensorSuite:
         for s, T, nu, c, X in zip(self.tactile, T_af_true, nu_f_true, in_contact, Xs, strict=True):
             s.sample(t, T, nu, c, X)
         self.vision.sample(t, T_wo_true)
+        self._next_due_s = self._earliest_due()
+
+    def captured(self) -> None:
+        """Bring :attr:`next_due_s` up to date after frames captured through the sensors' own ``capture``
+        (the plant's engine plugin runs their clocks)."""
         self._next_due_s = self._earliest_due()
 
     def observe(self, t: float, q: np.ndarray, dq: np.ndarray, owned: bool = False) -> Observation:

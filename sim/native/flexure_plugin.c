@@ -17,9 +17,21 @@
  *     step's contact state for the tactile sensors: contact present, and nu_f, the unit normal of
  *     the deepest contact pointing from the dome into the object, in the fingertip frame {f} (the
  *     tactile sensor's contact location); it keeps its last value while there is no contact.
+ *   - the sensor captures (also in advance, while enabled): each sensor (one tactile sensor per
+ *     fingertip, then the object-pose tracker) has a frame clock t_k = phase + k period; at the first
+ *     step that ends at or after the next due time, the true state is copied into the sensor's ring
+ *     slot (count mod QP_RING) and the clock moves on, with the same floating-point operations as
+ *     sim/sensors.py's _FrameClock. A tactile capture holds the step's end time, the deflection X =
+ *     log(T_f0f) (omega, v) and T_f0f (4x4 row-major) of the law at the step's new qpos, nu_f and the
+ *     contact flag of this step; a vision capture the step's end time and the object's xpos, xmat
+ *     (the step's kinematics, as the plant's Python capture reads them). The plant draws the noise and
+ *     forms the frames from these in Python, between calls of mj_step.
  * Plugin state, fingertips in the order of their body ids (n of them):
- *   [0, n) slip integral [m] | [n, 2n) contact present (0/1) | [2n, 5n) nu_f (x, y, z);
- * reset: slip 0, no contact, nu_f = the dome apex (0, 0, 1).
+ *   [0, n) slip integral [m] | [n, 2n) contact present (0/1) | [2n, 5n) nu_f (x, y, z)
+ *   | capture header: enabled (0/1), captures made in total
+ *   | n + 1 clocks: period [s], phase [s], k, next due time [s], captures made
+ *   | n tactile rings of QP_RING slots of QP_TACTILE_SLOT | one vision ring of QP_RING x QP_VISION_SLOT;
+ * reset: slip 0, no contact, nu_f = the dome apex (0, 0, 1), captures disabled, everything else 0.
  */
 
 #include <math.h>
@@ -56,8 +68,19 @@ static int tip_slot(const mjModel* m, int body, int instance) {
 
 #define QP_STATE_PER_TIP 5
 #define QP_MAX_TIPS 64
+/* captures: ring slots per sensor (sim/flexure_plugin.py CAPTURE_RING), slot and clock sizes */
+#define QP_RING 16
+#define QP_TACTILE_SLOT 27 /* t, X (6), T_f0f (16), nu_f (3), contact */
+#define QP_VISION_SLOT 13  /* t, xpos (3), xmat (9) */
+#define QP_CLOCK 5         /* period, phase, k, next due, count */
+#define QP_HEADER 2        /* enabled, total count */
+/* the margin of sim/sensors.py's _TIME_EPS_S */
+#define QP_TIME_EPS 1e-9
 
-static int nstate(const mjModel* m, int instance) { return QP_STATE_PER_TIP * n_tips(m, instance); }
+static int nstate(const mjModel* m, int instance) {
+  int n = n_tips(m, instance);
+  return QP_STATE_PER_TIP * n + QP_HEADER + QP_CLOCK * (n + 1) + QP_RING * (QP_TACTILE_SLOT * n + QP_VISION_SLOT);
+}
 
 static int init(const mjModel* m, mjData* d, int instance) {
   (void)d;
@@ -65,8 +88,8 @@ static int init(const mjModel* m, mjData* d, int instance) {
     mju_warning("qproll.flexure: too many fingertips on one instance");
     return -1;
   }
-  if (qproll_flexure_law_n_out() > QP_LAW_MAX_OUT) {
-    mju_warning("qproll.flexure: the law has more outputs than the plugin passes");
+  if (qproll_flexure_law_n_out() > QP_LAW_MAX_OUT || qproll_flexure_law_n_out() < 4) {
+    mju_warning("qproll.flexure: the law must have 4 to QP_LAW_MAX_OUT outputs (tau, F, T_f0f, X, ...)");
     return -1;
   }
   if (m->nuser_body < QP_NUSER) {
@@ -100,7 +123,7 @@ static int init(const mjModel* m, mjData* d, int instance) {
 static void reset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int instance) {
   (void)plugin_data;
   int n = n_tips(m, instance);
-  for (int i = 0; i < QP_STATE_PER_TIP * n; i++) plugin_state[i] = 0.0;
+  for (int i = 0; i < nstate(m, instance); i++) plugin_state[i] = 0.0;
   for (int i = 0; i < n; i++) plugin_state[2 * n + 3 * i + 2] = 1.0;
 }
 
@@ -126,6 +149,62 @@ static int contact_tip(const mjModel* m, int b1, int b2, int instance) {
   if (is_tip(m, b1, instance) && (int)m->body_user[b1 * m->nuser_body + QP_K_SIZE] == b2) return b1;
   if (is_tip(m, b2, instance) && (int)m->body_user[b2 * m->nuser_body + QP_K_SIZE] == b1) return b2;
   return -1;
+}
+
+/* whether the clock is due at t; if so, move it past t (sim/sensors.py _FrameClock.advance) */
+static int clock_due(mjtNum* clock, mjtNum t) {
+  mjtNum period = clock[0], phase = clock[1];
+  if (t < clock[3]) return 0;
+  mjtNum k = floor((t - phase) / period + QP_TIME_EPS) + 1.0;
+  if (k < clock[2] + 1.0) k = clock[2] + 1.0;
+  clock[2] = k;
+  clock[3] = phase + k * period - QP_TIME_EPS;
+  return 1;
+}
+
+/* the captures of the sensors due at the end of this step (see the top of the file) */
+static void capture(const mjModel* m, mjData* d, int instance, int n, mjtNum* header) {
+  mjtNum* clocks = header + QP_HEADER;
+  mjtNum* tactile = clocks + QP_CLOCK * (n + 1);
+  mjtNum* vision = tactile + QP_RING * QP_TACTILE_SLOT * n;
+  const mjtNum* present = d->plugin_state + m->plugin_stateadr[instance] + n;
+  const mjtNum* normal = present + n;
+  mjtNum t = d->time;
+  double tau[6];
+  double w[QP_FLEXURE_SZ_W + 1];
+  const double* arg[2];
+  double* res[QP_LAW_MAX_OUT] = {tau};
+  int i = 0, obj = -1;
+  for (int b = 0; b < m->nbody; b++) {
+    if (!is_tip(m, b, instance)) continue;
+    mjtNum* clock = clocks + QP_CLOCK * i;
+    obj = (int)m->body_user[b * m->nuser_body + QP_K_SIZE];
+    if (clock_due(clock, t)) {
+      mjtNum* slot = tactile + QP_TACTILE_SLOT * (QP_RING * i + (int)clock[4] % QP_RING);
+      int j = m->body_jntadr[b];
+      slot[0] = t;
+      /* the law's outputs: tau, F, T_f0f (row-major), X */
+      res[2] = slot + 7;
+      res[3] = slot + 1;
+      arg[0] = d->qpos + m->jnt_qposadr[j];
+      arg[1] = m->body_user + b * m->nuser_body;
+      qproll_flexure_law(arg, res, NULL, w, 0);
+      for (int k = 0; k < 3; k++) slot[23 + k] = normal[3 * i + k];
+      slot[26] = present[i];
+      clock[4] += 1.0;
+      header[1] += 1.0;
+    }
+    i++;
+  }
+  mjtNum* clock = clocks + QP_CLOCK * n;
+  if (obj >= 0 && clock_due(clock, t)) {
+    mjtNum* slot = vision + QP_VISION_SLOT * ((int)clock[4] % QP_RING);
+    slot[0] = t;
+    for (int k = 0; k < 3; k++) slot[1 + k] = d->xpos[3 * obj + k];
+    for (int k = 0; k < 9; k++) slot[4 + k] = d->xmat[9 * obj + k];
+    clock[4] += 1.0;
+    header[1] += 1.0;
+  }
 }
 
 static void advance(const mjModel* m, mjData* d, int instance) {
@@ -162,6 +241,8 @@ static void advance(const mjModel* m, mjData* d, int instance) {
     mjtNum v1 = d->efc_vel[a + 1], v2 = d->efc_vel[a + 2];
     slip[i] += sqrt(v1 * v1 + v2 * v2) * dt;
   }
+  mjtNum* header = slip + QP_STATE_PER_TIP * n;
+  if (header[0] != 0.0) capture(m, d, instance, n, header);
 }
 
 mjPLUGIN_LIB_INIT(qproll_flexure) {
