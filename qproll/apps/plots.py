@@ -32,13 +32,20 @@ _DPI = 110
 def _save(
     fig: matplotlib.figure.Figure,
     path: Path,
+    margins: dict[str, float],
     grid_axes: Iterable[matplotlib.axes.Axes] = (),
     which: str = "major",
 ) -> None:
-    """Grid the given axes, lay the figure out, write it to ``path`` and release it."""
+    """Grid the given axes, place them by ``margins`` (``subplots_adjust`` fractions of the figure), write
+    the figure to ``path`` and release it.
+
+    Fixed margins per figure, not ``tight_layout``: the layout pass measures every tick label and title
+    by drawing the figure once more, which made up about a third of the plotting time, while the labels
+    of these figures do not change size from run to run.
+    """
     for a in grid_axes:
         a.grid(alpha=0.3, which=which)
-    fig.tight_layout()
+    fig.subplots_adjust(**margins)
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
 
@@ -94,7 +101,7 @@ def plot_tracking(log: dict, path: Path) -> None:
     ax2.set_ylabel("position error [mm]", color="C2")
     ax[2].set_xlabel("time [s]")
     ax[2].set_title("tracking error (measured vs desired)")
-    _save(fig, path, ax)
+    _save(fig, path, dict(left=0.11, right=0.9, bottom=0.065, top=0.96, hspace=0.22), ax)
 
 
 def plot_forces(log: dict, path: Path) -> None:
@@ -123,7 +130,7 @@ def plot_forces(log: dict, path: Path) -> None:
     ax[1].set_xlabel("time [s]")
     ax[1].set_title("friction-cone usage (1 = about to slip)")
     ax[1].legend(loc="best", fontsize=8)
-    _save(fig, path, ax)
+    _save(fig, path, dict(left=0.09, right=0.975, bottom=0.08, top=0.95, hspace=0.2), ax)
 
 
 def _dome_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -182,14 +189,15 @@ def plot_contacts(log: dict, path: Path) -> None:
         ax.tick_params(labelsize=7)
         if i == 0:
             ax.legend(loc="lower left", bbox_to_anchor=(-0.35, -0.25), fontsize=7)
-    _save(fig, path)
+    _save(fig, path, dict(left=0.08, right=0.97, bottom=0.1, top=0.95, hspace=0.4, wspace=0.5))
 
 
 def _log_hist(ax, x_us: np.ndarray, color: str) -> None:
     """Histogram on logarithmic bins: the bulk and rare slow ticks both stay visible."""
     lo, hi = max(float(x_us.min()), 1e-3), max(float(x_us.max()), 1e-3)
     bins = np.geomspace(lo, hi * 1.0001, 60) if hi > lo * 1.01 else 10
-    ax.hist(x_us, bins=bins, color=color)
+    # one filled outline, not a bar artist per bin (the same area drawn, a fraction of the drawing cost)
+    ax.hist(x_us, bins=bins, color=color, histtype="stepfilled")
     ax.set_xscale("log")
     ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.axvline(np.median(x_us), color="k", ls=":", label=f"median {np.median(x_us):.0f} µs")
@@ -219,7 +227,7 @@ def plot_timing(log: dict, path: Path) -> None:
     ax[1].set_xlabel("tick time, read → write [µs] (log scale)")
     ax[1].set_title(f"tick time ({int(np.count_nonzero(log['deadline_miss']))} deadline misses)")
     ax[1].legend(fontsize=8)
-    _save(fig, path, ax, which="both")
+    _save(fig, path, dict(left=0.07, right=0.98, bottom=0.13, top=0.92, wspace=0.15), ax, which="both")
 
 
 def plot_joints(log: dict, path: Path) -> None:
@@ -239,7 +247,7 @@ def plot_joints(log: dict, path: Path) -> None:
         "servo error (the applied target differs from the commanded one only where the plant clamped it)"
     )
     ax[1].set_xlabel("time [s]")
-    _save(fig, path, ax)
+    _save(fig, path, dict(left=0.09, right=0.8, bottom=0.07, top=0.95, hspace=0.2), ax)
 
 
 def plot_run(run_dir: str | Path) -> list[Path]:
