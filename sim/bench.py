@@ -96,6 +96,19 @@ class RollingScript:
         return (1.0 - w) * self.table[k] + w * self.table[k + 1]
 
 
+def _without_captures(plant: SimPlant, state: np.ndarray) -> None:
+    """Turn the plugin's sensor captures off in ``state`` (an mjSTATE_FULLPHYSICS vector of the plant's
+    data), so that a replay from it is the physics alone (the captures change no physics)."""
+    if plant.capture_mode != "plugin":
+        return
+    m, d = plant.model, plant.data
+    # the plugin state is the last part of a full-physics state vector
+    plugin = state[state.size - m.npluginstate :]
+    if not np.array_equal(plugin, d.plugin_state):
+        raise RuntimeError("the state vector does not end with the plugin state")
+    plugin[plant._cap.header_adr] = 0.0  # captures enabled: no
+
+
 class _ScriptedRun:
     """One plant under the rolling script, timed window by window (so two runs can be interleaved)."""
 
@@ -141,6 +154,7 @@ class _ScriptedRun:
             m, d = plant.model, plant.data
             start = self._start
             mujoco.mj_getState(m, d, start, self._spec)
+            _without_captures(plant, start)
             warm = d.qacc_warmstart.copy()
         t_a = plant.time
         w0, c0 = time.perf_counter(), time.process_time()
@@ -311,8 +325,9 @@ def bench_plant(
 def plant_phases(task: TaskConfig, seconds: float = 4.0) -> dict:
     """Where a tick of the plant goes, with sensors: the rolling script's ticks timed call by call.
 
-    Per 2 ms tick: ``write()``, ``step()`` without the sensor frames inside it, the sensor frames (their
-    capture, averaged per tick), ``read()``, and the physics alone (the same ticks replayed by
+    Per 2 ms tick: ``write()``, ``step()`` without the sensor frames inside it, the sensor frames (the
+    Python of their capture: with the plugin's captures, handing them to the sensor models, which draw
+    the noise; averaged per tick), ``read()``, and the physics alone (the same ticks replayed by
     ``mujoco.rollout`` right after, per tick). Returns {phase: mean µs per tick} and the medians of
     write, step and read; the timers add a few calls per tick, so the total is a little above
     :func:`bench_sim`'s."""
@@ -333,6 +348,7 @@ def plant_phases(task: TaskConfig, seconds: float = 4.0) -> dict:
     m, d = plant.model, plant.data
     start = run._start
     mujoco.mj_getState(m, d, start, run._spec)
+    _without_captures(plant, start)
     warm = d.qacc_warmstart.copy()
     n = len(targets)
     w, st, r = np.empty(n), np.empty(n), np.empty(n)

@@ -155,12 +155,14 @@ class CaptureState:
         tactile: (n, CAPTURE_RING, 27) per slot: capture time [s], X = log(T_f0f) (ω, v) [rad, m],
             T_f0f (4×4, row-major), ν_f (3), contact (0/1).
         vision: (CAPTURE_RING, 13) per slot: capture time [s], the object's xpos (3) and xmat (9).
+        header_adr: index of ``header[0]`` in ``data.plugin_state``.
     """
 
     header: np.ndarray
     clocks: np.ndarray
     tactile: np.ndarray
     vision: np.ndarray
+    header_adr: int
 
 
 def capture_state(model: mujoco.MjModel, data: mujoco.MjData, tip_body: np.ndarray) -> CaptureState:
@@ -177,4 +179,5 @@ def capture_state(model: mujoco.MjModel, data: mujoco.MjData, tip_body: np.ndarr
         st[_HEADER:a].reshape(n + 1, _CLOCK),
         st[a:b].reshape(n, CAPTURE_RING, _TACTILE_SLOT),
         st[b:].reshape(CAPTURE_RING, _VISION_SLOT),
+        adr,
     )

@@ -352,6 +352,8 @@ class SimPlant:
         cap.header[:] = (1.0 if self._use_sensors else 0.0, 0.0)
         self._seen = [0] * len(clocks)
         self._seen_total = 0.0
+        # per tactile sensor and slot: the slot, its X and its ν_f, as views made once
+        self._slot_views = [[(r, r[1:7], r[23:26]) for r in rows] for rows in cap.tactile]
         # frames of one sensor in k steps ≤ k·dt·rate + 1, and ≤ k
         rate_dt = max(self._dt / c.period_s for c in clocks)
         self._chunk = max(1, int((CAPTURE_RING - 1) / min(1.0, rate_dt)))
@@ -453,9 +455,10 @@ class SimPlant:
             for c in range(seen[j], made):
                 slot = c % CAPTURE_RING
                 if j < n:
-                    s, row = sensors.tactile[j], cap.tactile[j, slot]
+                    s = sensors.tactile[j]
+                    row, X, nu = self._slot_views[j][slot]
                     T_af = self._T_af0[j] @ row[7:23].reshape(4, 4) if s.needs_pose else None
-                    s.capture(float(row[0]), T_af, row[23:26], bool(row[26]), row[1:7])
+                    s.capture(float(row[0]), T_af, nu, bool(row[26]), X)
                 else:
                     row = cap.vision[slot]
                     T = _EYE4.copy()

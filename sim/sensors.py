@@ -258,6 +258,18 @@ class TactileSensor:
         # and the bias b after the frame's step; the offset b + σ∘n is formed with the measurement.
         self._w = np.zeros((n, 14))
         self._bias_at = np.zeros((n, 6))
+        self._sigma_nu = np.zeros((n, 1))  # the frame's location noise σ_ν [rad], set at formation
+        # the compiled formation of each slot, bound to the slot's rows (no copies in)
+        self._slot_form = (
+            [
+                self._compiled_form.bound(
+                    self._X_true[k], self._bias_at[k], self._w[k], self._nu_true[k], self._sigma_nu[k]
+                )
+                for k in range(n)
+            ]
+            if self._compiled_form is not None
+            else None
+        )
         self._valid = [True] * n
         self._in_contact = [False] * n
         # Formed on first delivery: (T_af, nu_f, F_con_a), read-only; None until then.
@@ -353,24 +365,27 @@ class TactileSensor:
         if not self._valid[i]:
             meas = self._nan_meas
         else:
-            cfg, T_true, nu, w = self.cfg, self._T_true[i], self._nu_true[i], self._w[i]
-            if self._X_known[i]:
-                X = self._X_true[i]
-            else:
-                # X = qproll.mechanics.flexure.deflection(T_af0, T_true), with T_af0⁻¹ formed once (the same numbers)
-                X = log_se3(self._T_f0a @ T_true)
+            cfg = self.cfg
             # location noise only where there is a contact to locate
             sigma_nu = cfg.location_noise_rad if self._in_contact[i] else 0.0
-            if not cfg.noise:
-                meas = (T_true.copy(), nu.copy(), self._M @ X)
-            elif self._compiled_form is not None:
-                meas = self._compiled_form(X, self._bias_at[i], w, nu, sigma_nu)
+            if self._slot_form is not None:  # compiled (noise on): read from the slot's rows
+                if not self._X_known[i]:
+                    # X = qproll.mechanics.flexure.deflection(T_af0, T_true), with T_af0⁻¹ formed once
+                    self._X_true[i] = log_se3(self._T_f0a @ self._T_true[i])
+                self._sigma_nu[i, 0] = sigma_nu
+                meas = self._slot_form[i]()
             else:
-                X = X + (self._bias_at[i] + self._sigma_X * w[:6])
-                # two plain floats (the same products as numpy's)
-                d = (sigma_nu * float(w[12]), sigma_nu * float(w[13]))
-                nu_f = _perturb_direction(nu, d) if sigma_nu != 0.0 else nu.copy()
-                meas = (self.T_af0 @ exp_se3(X), nu_f, self._M @ X)
+                T_true, nu = self._T_true[i], self._nu_true[i]
+                X = self._X_true[i] if self._X_known[i] else log_se3(self._T_f0a @ T_true)
+                if not cfg.noise:
+                    meas = (T_true.copy(), nu.copy(), self._M @ X)
+                else:
+                    w = self._w[i]
+                    X = X + (self._bias_at[i] + self._sigma_X * w[:6])
+                    # two plain floats (the same products as numpy's)
+                    d = (sigma_nu * float(w[12]), sigma_nu * float(w[13]))
+                    nu_f = _perturb_direction(nu, d) if sigma_nu != 0.0 else nu.copy()
+                    meas = (self.T_af0 @ exp_se3(X), nu_f, self._M @ X)
             for a in meas:
                 _frozen(a)
         self._meas[i] = meas

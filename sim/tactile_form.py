@@ -114,3 +114,21 @@ class TactileForm:
         self._s_nu[0] = sigma_nu
         self._ev()
         return self._T.copy(), self._nu_hat.copy(), self._F.copy()
+
+    def bound(self, X: np.ndarray, b: np.ndarray, w: np.ndarray, nu: np.ndarray, sigma_nu: np.ndarray):
+        """The formation read straight from the caller's arrays (X (6), b (6), w (14), ν (3), σ_ν (1),
+        C-contiguous float64, kept alive and in place by the caller, e.g. rows of a sensor's ring): a
+        zero-argument callable returning (T̂_af, ν̂, F̂^a) as new arrays, as :meth:`__call__` does for the
+        arrays' current contents, without copying the inputs in."""
+        fun, _ = _external()
+        ev, keepalive = bind_buffer(
+            fun, (X, b, w, nu, sigma_nu, self._T0, self._M, self._s_X), (self._T, self._F, self._nu_hat)
+        )
+        T, nu_hat, F = self._T, self._nu_hat, self._F
+
+        def form() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            ev()
+            return T.copy(), nu_hat.copy(), F.copy()
+
+        form.keepalive = keepalive
+        return form
