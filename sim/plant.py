@@ -5,9 +5,9 @@ it (the engine plugin of :mod:`sim.flexure_plugin`): at a sensor's frame time th
 state into the sensor's ring slot, so ``step`` hands MuJoCo all the physics steps of a control tick in one
 call, and the captures made meanwhile go to the sensor models (:mod:`sim.sensors`, which draw the noise)
 after it. With ``capture="python"`` the plant instead stops MuJoCo at every frame time and captures from
-Python (the reference the plugin's captures are tested against, bit for bit). Without a C compiler the plant falls back to a Python loop that applies the law
-after each ``mj_step`` (:mod:`sim.flexure`, into ``qfrc_applied`` for the next step) and integrates the
-slip; the physics is the same. Contact data (points, normals, forces) come from the step's collision
+Python (the reference the plugin's captures are tested against, bit for bit). Without a C compiler the
+plant falls back to a Python loop that applies the law after each ``mj_step`` (:mod:`sim.flexure`, into
+``qfrc_applied`` for the next step) and integrates the slip; the physics is the same. Contact data (points, normals, forces) come from the step's collision
 pass, i.e. from the state at the start of the step (one physics step, 1 ms, behind the poses).
 :meth:`SimPlant.truth` recomputes everything consistently from the current state on a scratch copy, so
 calling it never changes the simulation.
@@ -413,9 +413,8 @@ class SimPlant:
             self._dq_des[:] = 0.0
             self._servo.controls(self._des)
             mode = _HOLD
-        applied = self._des.copy()
         # positional, in Command's field order (half the cost of keywords)
-        return Command(command.t, applied[0], applied[1], mode, command.seq, notes)
+        return Command(command.t, self._q_des.copy(), self._dq_des.copy(), mode, command.seq, notes)
 
     def step(self, duration_s: float) -> None:
         """Integrate round(duration/timestep) physics steps (at least one)."""

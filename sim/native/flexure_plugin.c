@@ -79,7 +79,8 @@ static int tip_slot(const mjModel* m, int body, int instance) {
 
 static int nstate(const mjModel* m, int instance) {
   int n = n_tips(m, instance);
-  return QP_STATE_PER_TIP * n + QP_HEADER + QP_CLOCK * (n + 1) + QP_RING * (QP_TACTILE_SLOT * n + QP_VISION_SLOT);
+  return QP_STATE_PER_TIP * n + QP_HEADER + QP_CLOCK * (n + 1) +
+         QP_RING * (QP_TACTILE_SLOT * n + QP_VISION_SLOT);
 }
 
 static int init(const mjModel* m, mjData* d, int instance) {
