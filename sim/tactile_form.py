@@ -80,7 +80,8 @@ def compiled_available() -> bool:
 
 
 class TactileForm:
-    """The compiled formation for one sensor (its T_af0, M and σ_X fixed), bound to preallocated arrays.
+    """The compiled formation for one sensor (its T_af0, M and σ_X fixed), evaluated on the caller's
+    arrays (:meth:`bound`).
 
     Raises:
         RuntimeError: no C compiler, or the compilation failed.
@@ -90,39 +91,22 @@ class TactileForm:
         fun, note = _external()
         if fun is None:
             raise RuntimeError(note)
-        self._X, self._b, self._w, self._nu = np.zeros(6), np.zeros(6), np.zeros(14), np.zeros(3)
-        self._s_nu = np.zeros(1)
+        self._fun = fun
         self._T0 = np.ascontiguousarray(T_af0, dtype=float).reshape(16)
         self._M = np.ascontiguousarray(np.asarray(M, dtype=float).T).reshape(36)  # column-major
         self._s_X = np.array(sigma_X, dtype=float).reshape(6)
         self._T, self._F, self._nu_hat = np.zeros((4, 4)), np.zeros(6), np.zeros(3)
-        self._ev, self._keepalive = bind_buffer(
-            fun,
-            (self._X, self._b, self._w, self._nu, self._s_nu, self._T0, self._M, self._s_X),
-            (self._T, self._F, self._nu_hat),
-        )
-
-    def __call__(
-        self, X: np.ndarray, b: np.ndarray, w: np.ndarray, nu: np.ndarray, sigma_nu: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(T̂_af (4×4), ν̂ (3), F̂^a (6)) as new arrays, for deflection X, bias b, normals w, direction ν
-        and location noise σ_ν [rad] (0 leaves ν unchanged)."""
-        self._X[:] = X
-        self._b[:] = b
-        self._w[:] = w
-        self._nu[:] = nu
-        self._s_nu[0] = sigma_nu
-        self._ev()
-        return self._T.copy(), self._nu_hat.copy(), self._F.copy()
 
     def bound(self, X: np.ndarray, b: np.ndarray, w: np.ndarray, nu: np.ndarray, sigma_nu: np.ndarray):
-        """The formation read straight from the caller's arrays (X (6), b (6), w (14), ν (3), σ_ν (1),
-        C-contiguous float64, kept alive and in place by the caller, e.g. rows of a sensor's ring): a
-        zero-argument callable returning (T̂_af, ν̂, F̂^a) as new arrays, as :meth:`__call__` does for the
-        arrays' current contents, without copying the inputs in."""
-        fun, _ = _external()
+        """The formation read straight from the caller's arrays, with no copies in: deflection X (6),
+        bias b (6), normals w (14), direction ν (3) and location noise σ_ν [rad] (1; 0 leaves ν
+        unchanged), each C-contiguous float64 and kept alive and in place by the caller (e.g. rows of a
+        sensor's ring). Returns a zero-argument callable giving (T̂_af (4×4), ν̂ (3), F̂^a (6)) of the
+        arrays' current contents as new arrays."""
         ev, keepalive = bind_buffer(
-            fun, (X, b, w, nu, sigma_nu, self._T0, self._M, self._s_X), (self._T, self._F, self._nu_hat)
+            self._fun,
+            (X, b, w, nu, sigma_nu, self._T0, self._M, self._s_X),
+            (self._T, self._F, self._nu_hat),
         )
         T, nu_hat, F = self._T, self._nu_hat, self._F
 
