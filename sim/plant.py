@@ -413,15 +413,16 @@ class SimPlant:
             self._dq_des[:] = 0.0
             self._servo.controls(self._des)
             mode = _HOLD
+        applied = self._des.copy()
         # positional, in Command's field order (half the cost of keywords)
-        return Command(command.t, self._q_des.copy(), self._dq_des.copy(), mode, command.seq, notes)
+        return Command(command.t, applied[0], applied[1], mode, command.seq, notes)
 
     def step(self, duration_s: float) -> None:
         """Integrate round(duration/timestep) physics steps (at least one)."""
         n = max(1, round(duration_s / self._dt))
-        if self.capture_mode == "plugin":
+        if self.capture_mode == "plugin" and self._use_sensors:
             self._step_captured(n)
-        elif self._plugin:
+        elif self._plugin:  # without sensors: one mj_step call
             self._step_native(n)
         else:
             self._step_python(n)
