@@ -43,6 +43,7 @@ _TIME_EPS_S = 1e-9
 _DEFAULT_STALE_PERIODS = 3.0
 _NO_FRAME = -1
 _F8 = np.dtype(np.float64)  # inputs of this dtype are copied without conversion (Encoders)
+_NOISE_BLOCK = 64  # encoder reads per noise draw
 
 
 class _FrameClock:
@@ -55,13 +56,13 @@ class _FrameClock:
     def __init__(self, rate_hz: float, phase_s: float = 0.0):
         self.period_s = 1.0 / rate_hz
         self.phase_s = phase_s
-        self._k = 0
+        self.k = 0  # grid index of the next frame
         self.next_due_s = phase_s
 
     def advance(self, t: float) -> None:
         """Move the next due time past ``t`` (skips grid points when the physics step is coarser)."""
-        self._k = max(self._k + 1, math.floor((t - self.phase_s) / self.period_s + _TIME_EPS_S) + 1)
-        self.next_due_s = self.phase_s + self._k * self.period_s - _TIME_EPS_S
+        self.k = max(self.k + 1, math.floor((t - self.phase_s) / self.period_s + _TIME_EPS_S) + 1)
+        self.next_due_s = self.phase_s + self.k * self.period_s - _TIME_EPS_S
 
 
 class _DelayRing:
@@ -257,6 +258,18 @@ class TactileSensor:
         # and the bias b after the frame's step; the offset b + σ∘n is formed with the measurement.
         self._w = np.zeros((n, 14))
         self._bias_at = np.zeros((n, 6))
+        self._sigma_nu = np.zeros((n, 1))  # the frame's location noise σ_ν [rad], set at formation
+        # the compiled formation of each slot, bound to the slot's rows (no copies in)
+        self._slot_form = (
+            [
+                self._compiled_form.bound(
+                    self._X_true[k], self._bias_at[k], self._w[k], self._nu_true[k], self._sigma_nu[k]
+                )
+                for k in range(n)
+            ]
+            if self._compiled_form is not None
+            else None
+        )
         self._valid = [True] * n
         self._in_contact = [False] * n
         # Formed on first delivery: (T_af, nu_f, F_con_a), read-only; None until then.
@@ -293,6 +306,30 @@ class TactileSensor:
         """
         if t < self._clock.next_due_s:
             return
+        self.capture(t, T_af_true, nu_f_true, in_contact, X_true)
+
+    @property
+    def clock(self) -> _FrameClock:
+        """The sensor's frame clock (the plant's engine plugin runs a copy of it in C)."""
+        return self._clock
+
+    @property
+    def needs_pose(self) -> bool:
+        """Whether a frame of known deflection X uses ``T_af_true`` (without noise the true pose passes
+        through; with noise the measurement is formed from X alone)."""
+        return not self.cfg.noise
+
+    def capture(
+        self,
+        t: float,
+        T_af_true: np.ndarray | None,
+        nu_f_true: np.ndarray,
+        in_contact: bool,
+        X_true: np.ndarray | None = None,
+    ) -> None:
+        """Capture a frame at ``t`` [s], which the caller's clock found due (:meth:`sample` without the
+        check: the plant's engine plugin runs the same clock); arguments as in :meth:`sample`.
+        ``T_af_true`` may be None when ``X_true`` is given and :attr:`needs_pose` is false."""
         self._clock.advance(t)
         i = self._ring.push(t)
         known = self._X_known[i] = X_true is not None
@@ -328,24 +365,27 @@ class TactileSensor:
         if not self._valid[i]:
             meas = self._nan_meas
         else:
-            cfg, T_true, nu, w = self.cfg, self._T_true[i], self._nu_true[i], self._w[i]
-            if self._X_known[i]:
-                X = self._X_true[i]
-            else:
-                # X = qproll.mechanics.flexure.deflection(T_af0, T_true), with T_af0⁻¹ formed once (the same numbers)
-                X = log_se3(self._T_f0a @ T_true)
+            cfg = self.cfg
             # location noise only where there is a contact to locate
             sigma_nu = cfg.location_noise_rad if self._in_contact[i] else 0.0
-            if not cfg.noise:
-                meas = (T_true.copy(), nu.copy(), self._M @ X)
-            elif self._compiled_form is not None:
-                meas = self._compiled_form(X, self._bias_at[i], w, nu, sigma_nu)
+            if self._slot_form is not None:  # compiled (noise on): read from the slot's rows
+                if not self._X_known[i]:
+                    # X = qproll.mechanics.flexure.deflection(T_af0, T_true), with T_af0⁻¹ formed once
+                    self._X_true[i] = log_se3(self._T_f0a @ self._T_true[i])
+                self._sigma_nu[i, 0] = sigma_nu
+                meas = self._slot_form[i]()
             else:
-                X = X + (self._bias_at[i] + self._sigma_X * w[:6])
-                # two plain floats (the same products as numpy's)
-                d = (sigma_nu * float(w[12]), sigma_nu * float(w[13]))
-                nu_f = _perturb_direction(nu, d) if sigma_nu != 0.0 else nu.copy()
-                meas = (self.T_af0 @ exp_se3(X), nu_f, self._M @ X)
+                T_true, nu = self._T_true[i], self._nu_true[i]
+                X = self._X_true[i] if self._X_known[i] else log_se3(self._T_f0a @ T_true)
+                if not cfg.noise:
+                    meas = (T_true.copy(), nu.copy(), self._M @ X)
+                else:
+                    w = self._w[i]
+                    X = X + (self._bias_at[i] + self._sigma_X * w[:6])
+                    # two plain floats (the same products as numpy's)
+                    d = (sigma_nu * float(w[12]), sigma_nu * float(w[13]))
+                    nu_f = _perturb_direction(nu, d) if sigma_nu != 0.0 else nu.copy()
+                    meas = (self.T_af0 @ exp_se3(X), nu_f, self._M @ X)
             for a in meas:
                 _frozen(a)
         self._meas[i] = meas
@@ -441,6 +481,16 @@ class VisionSensor:
         """Offer the true object pose at ``t`` [s]; a frame is captured only when one is due."""
         if t < self._clock.next_due_s:
             return
+        self.capture(t, T_wo_true)
+
+    @property
+    def clock(self) -> _FrameClock:
+        """The tracker's frame clock (the plant's engine plugin runs a copy of it in C)."""
+        return self._clock
+
+    def capture(self, t: float, T_wo_true: np.ndarray) -> None:
+        """Capture a frame at ``t`` [s], which the caller's clock found due (:meth:`sample` without the
+        check)."""
         self._clock.advance(t)
         i = self._ring.push(t)
         T = np.array(T_wo_true, dtype=float)
@@ -467,6 +517,10 @@ class Encoders:
         self.cfg = cfg
         self._rng = rng
         self._seq = -1
+        # The noise is drawn _NOISE_BLOCK reads at a time: a (k, n) draw gives the numbers of k draws of n
+        # in the same order (tests/sim/test_sensors.py), and one call instead of k saves its overhead.
+        self._block = np.empty((0, 0))
+        self._row = 0
 
     def read(self, t: float, q: np.ndarray, dq: np.ndarray, owned: bool = False) -> JointReading:
         """Joint positions [rad or m] and rates [rad/s or m/s] captured at ``t`` [s]; ``seq`` counts reads.
@@ -478,8 +532,13 @@ class Encoders:
         self._seq += 1
         q_hat = q if owned else _float_copy(q)
         if self.cfg.noise_rad > 0.0:
-            # one call: normal(0, σ) draws the same numbers as σ·standard_normal, bit for bit
-            q_hat += self._rng.normal(0.0, self.cfg.noise_rad, q_hat.shape)
+            row = self._row
+            if row == len(self._block) or self._block.shape[1] != q_hat.size:
+                # normal(0, σ) draws the same numbers as σ·standard_normal, bit for bit
+                self._block = self._rng.normal(0.0, self.cfg.noise_rad, (_NOISE_BLOCK, q_hat.size))
+                row = 0
+            q_hat += self._block[row]
+            self._row = row + 1
         # Field order of qproll.control.plant.JointReading (positional: half the cost of keywords).
         return JointReading(float(t), self._seq, q_hat, dq if owned else _float_copy(dq))
 
@@ -561,6 +620,11 @@ class SensorSuite:
         for s, T, nu, c, X in zip(self.tactile, T_af_true, nu_f_true, in_contact, Xs, strict=True):
             s.sample(t, T, nu, c, X)
         self.vision.sample(t, T_wo_true)
+        self._next_due_s = self._earliest_due()
+
+    def captured(self) -> None:
+        """Bring :attr:`next_due_s` up to date after frames captured through the sensors' own ``capture``
+        (the plant's engine plugin runs their clocks)."""
         self._next_due_s = self._earliest_due()
 
     def observe(self, t: float, q: np.ndarray, dq: np.ndarray, owned: bool = False) -> Observation:
