@@ -7,8 +7,9 @@ call, and the captures made meanwhile go to the sensor models (:mod:`sim.sensors
 after it. With ``capture="python"`` the plant instead stops MuJoCo at every frame time and captures from
 Python (the reference the plugin's captures are tested against, bit for bit). Without a C compiler the
 plant falls back to a Python loop that applies the law after each ``mj_step`` (:mod:`sim.flexure`, into
-``qfrc_applied`` for the next step) and integrates the slip; the physics is the same. Contact data (points, normals, forces) come from the step's collision
-pass, i.e. from the state at the start of the step (one physics step, 1 ms, behind the poses).
+``qfrc_applied`` for the next step) and integrates the slip; the physics is the same. Contact data
+(points, normals, forces) come from the step's collision pass, i.e. from the state at the start of the step
+(one physics step, 1 ms, behind the poses).
 :meth:`SimPlant.truth` recomputes everything consistently from the current state on a scratch copy, so
 calling it never changes the simulation.
 

@@ -348,7 +348,8 @@ class DynamixelDriver(HandDriver):
                 continue  # counted as a fault; the joint state's age is what the supervisor watches
             volts = v / 10.0
             if not self.bus_cfg.min_voltage_v <= volts <= self.bus_cfg.max_voltage_v:
-                why = f"servo {i} ({j}): input voltage {volts:.1f} V outside [{self.bus_cfg.min_voltage_v}, {self.bus_cfg.max_voltage_v}] V"
+                lo, hi = self.bus_cfg.min_voltage_v, self.bus_cfg.max_voltage_v
+                why = f"servo {i} ({j}): input voltage {volts:.1f} V outside [{lo}, {hi}] V"
                 self._fault("voltage", i, f"{volts:.1f} V")
                 if startup:
                     raise BusFault(why)

@@ -3,7 +3,8 @@
 and called through casadi's zero-copy buffer interface.
 
 The one input is the parameter vector ``P.flat`` (its raw and task fields; the physics fields are
-computed inside); the task's constant fields (:data:`CONSTANT_FIELDS`) are built in and keyed. The outputs are written straight into the hard QP's arrays and the condensation map:
+computed inside); the task's constant fields (:data:`CONSTANT_FIELDS`) are built in and keyed. The outputs
+are written straight into the hard QP's arrays and the condensation map:
 
     H (n_q×n_q), g, Cᵀ (n_q×m, i.e. C row-major), l, u, the object rows (ζ, λ̇) of Mmap and m₀, L (6×6), V_o*,
     lb, ub (joint bounds I3), the number of joints whose acceleration band gave way, and the sum of the
